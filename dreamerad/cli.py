@@ -1,0 +1,75 @@
+"""Root of the ``dreamerad`` command: maps each subcommand group to the module implementing it and imports that
+module only when the group is used (so ``dreamerad scenes ...`` never imports torch)."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from dataclasses import dataclass
+
+import click
+
+
+@dataclass(frozen=True)
+class GroupRef:
+    """Where a subcommand lives: ``module:attribute`` of a click command, and its one-line help."""
+
+    module: str
+    attribute: str
+    help: str
+
+
+#: Subcommand name -> implementing module. Only the chosen one is imported.
+GROUPS: dict[str, GroupRef] = {
+    "scenes": GroupRef("dreamerad_data.commands.scenes", "scenes", "Synthesize, inspect and show scene shards."),
+}
+
+#: Errors that are the user's input, shown as one line (no traceback) with exit status 2.
+_USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError)
+
+
+class LazyGroup(click.Group):
+    """A click group whose subcommands are imported on first use."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(GROUPS)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        ref = GROUPS.get(cmd_name)
+        if ref is None:
+            return None
+        command = getattr(importlib.import_module(ref.module), ref.attribute)
+        return command
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        rows = [(name, GROUPS[name].help) for name in self.list_commands(ctx)]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("--traceback", is_flag=True, help="Show the full traceback of an input error.")
+@click.pass_context
+def root(ctx: click.Context, traceback: bool) -> None:
+    """DreamerAD toolkit: NavSim-faithful scoring, reward-label datasets and latent world-model RL."""
+    ctx.obj = {"traceback": traceback}
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console-script entry point: run the command; input errors become one line on stderr and exit 2."""
+    args = sys.argv[1:] if argv is None else argv
+    try:
+        root.main(args=args, prog_name="dreamerad", standalone_mode=False)
+    except click.exceptions.Abort:
+        click.echo("aborted", err=True)
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except _USER_ERRORS as exc:
+        if "--traceback" in args:
+            raise
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
