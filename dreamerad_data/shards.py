@@ -167,6 +167,7 @@ class ShardWriter(Generic[Row]):
         if shard_size < 1:
             raise ShardError(f"{directory}: shard size must be >= 1, got {shard_size}")
         self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
         self.schema = schema
         self.to_table = to_table
         self.shard_size = shard_size
