@@ -22,6 +22,7 @@ class GroupRef:
 #: Subcommand name -> implementing module. Only the chosen one is imported.
 GROUPS: dict[str, GroupRef] = {
     "scenes": GroupRef("dreamerad_data.commands.scenes", "scenes", "Synthesize, inspect and show scene shards."),
+    "import": GroupRef("dreamerad_data.commands.importers", "import_group", "Import NavSim metric caches as scene shards."),
 }
 
 #: Errors that are the user's input, shown as one line (no traceback) with exit status 2.

@@ -120,6 +120,11 @@ TRACKED_OBJECT_TYPES: tuple[str, ...] = AGENT_TYPES + (
 )
 
 
+#: What the reference trajectory (EP's normaliser) is: the human future, our PDM-Closed, the golden files'
+#: conservative IDM plan, a NavSim metric cache's stored trajectory, or supplied by the user.
+REFERENCE_KINDS: tuple[str, ...] = ("human", "pdm_closed", "safe_idm", "navsim_metric_cache", "external")
+
+
 class InputError(ValueError):
     """Bad scorer input; the message names the scene token (where known) and the field."""
 
@@ -534,8 +539,7 @@ class SceneInputs:
         _check_array(self.human_future, "human_future", tok, dtype_kind="f", ndim=2, shape=(None, 3), finite=True)
         self.reference.validate("reference", tok)
         _check(int(self.reference.time_us[0]) == self.time_us, "reference.time_us", "must start at the initial state", tok)
-        _check(self.reference_kind in ("human", "pdm_closed", "safe_idm", "external"), "reference_kind",
-               f"unknown kind {self.reference_kind!r}", tok)
+        _check(self.reference_kind in REFERENCE_KINDS, "reference_kind", f"unknown kind {self.reference_kind!r}", tok)
         self.map.validate(tok)
         self.lanes.validate(tok)
         self.route.validate(tok)

@@ -1,0 +1,103 @@
+"""`dreamerad scenes` end to end: synth, info, show, determinism, refusal, one-line errors, kill and resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from dreamerad_data.commands.scenes import info, show, synth
+from dreamerad_data.scene_shards import read_scenes
+
+
+def _cli(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    done = subprocess.run(
+        [sys.executable, "-m", "dreamerad", *args], capture_output=True, text=True, timeout=300
+    )
+    if check:
+        assert done.returncode == 0, done.stderr
+    return done
+
+
+def _shard_bytes(directory: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(directory.glob("part-*.parquet"))}
+
+
+def test_synth_info_show_through_the_command_line(tmp_path):
+    out = tmp_path / "scenes"
+    done = _cli("scenes", "synth", "--n", "12", "--seed", "7", "--split", "test", "--out", str(out), "--shard-size", "5")
+    assert f"wrote 12 scenes (12 in total, 3 shards) to {out}" in done.stdout.strip().splitlines()[-1]
+    lines = _cli("scenes", "info", "--scenes", str(out)).stdout.strip().splitlines()
+    assert lines[-1] == "scenes: 12"
+    assert "split: test=12" in lines
+    token = next(read_scenes(out)).token
+    shown = _cli("scenes", "show", "--scenes", str(out), "--token", token).stdout
+    assert token in shown and "agents" in shown and "route" in shown
+
+
+def test_same_seed_gives_byte_identical_shards_and_other_seed_differs(tmp_path):
+    a = synth(9, 3, "train", tmp_path / "a", shard_size=4, progress=False)
+    b = synth(9, 3, "train", tmp_path / "b", shard_size=4, progress=False)
+    c = synth(9, 4, "train", tmp_path / "c", shard_size=4, progress=False)
+    assert a.scenes_total == b.scenes_total == 9
+    assert _shard_bytes(a.out) == _shard_bytes(b.out)
+    assert _shard_bytes(a.out) != _shard_bytes(c.out)
+    manifest = json.loads((a.out / "manifest.json").read_text())
+    assert manifest["config"]["seed"] == 3 and "synth_config" in manifest["config"]
+
+
+def test_existing_output_is_refused_with_one_line_error(tmp_path):
+    out = tmp_path / "scenes"
+    synth(2, 0, "train", out, progress=False)
+    done = _cli("scenes", "synth", "--n", "2", "--seed", "0", "--out", str(out), check=False)
+    assert done.returncode == 2
+    assert done.stderr.strip().count("\n") == 0 and "Traceback" not in done.stderr
+    assert "exists and is not empty" in done.stderr
+    assert _cli("scenes", "synth", "--n", "2", "--seed", "0", "--out", str(out), "--overwrite").returncode == 0
+
+
+def test_corrupt_shard_gives_one_line_error_naming_the_file(tmp_path):
+    out = tmp_path / "scenes"
+    synth(4, 0, "train", out, shard_size=2, progress=False)
+    shard = out / "part-00001.parquet"
+    shard.write_bytes(shard.read_bytes()[:100])
+    for command in (("scenes", "info", "--scenes", str(out)), ("scenes", "show", "--scenes", str(out), "--token", "x")):
+        done = _cli(*command, check=False)
+        assert done.returncode == 2 and "Traceback" not in done.stderr
+        assert done.stderr.strip() == f"error: {shard}: sha256 differs from the manifest (file changed or corrupt)"
+    assert info.__name__ == "info" and show.__name__ == "show"
+
+
+def test_killed_synth_resumes_to_exactly_n_scenes_without_duplicates(tmp_path):
+    n, size = 200, 10
+    reference = synth(n, 11, "train", tmp_path / "ref", shard_size=size, progress=False)
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dreamerad", "scenes", "synth", "--n", str(n), "--seed", "11", "--out", str(out),
+         "--shard-size", str(size)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        manifest_path = out / "manifest.json"
+        if manifest_path.exists():
+            try:
+                if len(json.loads(manifest_path.read_text())["shards"]) >= 2:
+                    break
+            except (json.JSONDecodeError, KeyError):
+                pass
+        time.sleep(0.005)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["complete"] is False and 0 < manifest["total_rows"] < n
+    refused = _cli("scenes", "info", "--scenes", str(out), check=False)
+    assert refused.returncode == 2 and "incomplete" in refused.stderr
+    _cli("scenes", "synth", "--n", str(n), "--seed", "11", "--out", str(out), "--shard-size", str(size), "--resume")
+    tokens = [s.token for s in read_scenes(out)]
+    assert len(tokens) == n == len(set(tokens))
+    assert _shard_bytes(out) == _shard_bytes(reference.out)
