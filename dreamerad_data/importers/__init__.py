@@ -1,0 +1,1 @@
+"""Readers for other tools' files (NavSim metric caches and submissions) that need neither nuplan nor navsim."""
