@@ -1,0 +1,304 @@
+"""Traffic of a synthetic scene in the road frame: who is where, and how each object moves over the frames.
+
+Roles: at most one object ahead in the ego lane (``lead_const``, ``lead_braking``, ``stopped_vehicle``,
+``static_in_lane``), an ``oncoming`` vehicle, an ``adjacent_lane`` vehicle, ``parked`` cars at the curb reaching
+into the curb lane, ``crossing_pedestrian`` / ``sidewalk_pedestrian``, and a ``static_on_shoulder`` object.
+Obstacles ahead of the ego are put beyond the ego's stopping distance; an object whose swept box (over all frames)
+would overlap an earlier one or the ego's t = 0 box is dropped (crossing pedestrians are exempt).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from dreamerad_data.synthetic.config import AgentConfig
+from dreamerad_data.synthetic.ego import EgoStart
+from dreamerad_data.synthetic.geometry import curvature_at, lane_length, s_at_lane_length
+from dreamerad_data.synthetic.roads import RoadLayout
+from dreamerad_data.synthetic.tracks import RoadFrameTracks
+from eval.pdm.inputs import FloatArray, VehicleParameters
+
+
+@dataclass(frozen=True)
+class _Track:
+    """One object: ``s, d, ds_dt, dd_dt: [T]``, heading relative to the road, size (L, W, H), type, role."""
+
+    s: FloatArray
+    d: FloatArray
+    ds_dt: FloatArray
+    dd_dt: FloatArray
+    rel_heading: float
+    size: FloatArray
+    type: str
+    role: str
+
+    def swept_box(self) -> tuple[float, float, float, float]:
+        """(s_min, s_max, d_min, d_max) covered over all frames [m]."""
+        c, s = abs(math.cos(self.rel_heading)), abs(math.sin(self.rel_heading))
+        long_half = c * self.size[0] / 2.0 + s * self.size[1] / 2.0
+        lat_half = s * self.size[0] / 2.0 + c * self.size[1] / 2.0
+        return (
+            float(self.s.min()) - long_half,
+            float(self.s.max()) + long_half,
+            float(self.d.min()) - lat_half,
+            float(self.d.max()) + lat_half,
+        )
+
+
+def _overlaps(
+    a: tuple[float, float, float, float], b: tuple[float, float, float, float], clearance_m: float
+) -> bool:
+    """Whether two (s_min, s_max, d_min, d_max) boxes come closer than ``clearance_m`` on both axes."""
+    return (
+        a[0] < b[1] + clearance_m
+        and b[0] < a[1] + clearance_m
+        and a[2] < b[3] + clearance_m
+        and b[2] < a[3] + clearance_m
+    )
+
+
+def _size(rng: np.random.Generator, ranges: tuple[tuple[float, float], ...]) -> FloatArray:
+    return np.array([rng.uniform(*r) for r in ranges])
+
+
+def _lane_follow(
+    layout: RoadLayout, s0: float, d: float, speed: FloatArray, direction: float, dt: float
+) -> tuple[FloatArray, FloatArray]:
+    """Move along the parallel at ``d`` with lane speeds ``speed [T]`` (direction +1 = forward) -> (s, ds_dt) [T]."""
+    dist = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * dt)])
+    ell = lane_length(layout.line, np.float64(s0), d) + direction * dist
+    s = s_at_lane_length(layout.line, ell, d)
+    return s, direction * speed / (1.0 - curvature_at(layout.line, s) * d)
+
+
+def _s_ahead(layout: RoadLayout, ego: EgoStart, front_m: float, gap_m: float, half_length_m: float) -> float:
+    """Road s of a box centre ``gap_m`` ahead of the ego's front bumper along the ego lane."""
+    ell = ego.lane_position_m(layout) + front_m + gap_m + half_length_m
+    return float(s_at_lane_length(layout.line, np.float64(ell), ego.lane_offset_m))
+
+
+def _stopping_gap(speed_mps: float, config: AgentConfig) -> float:
+    """Distance the ego needs to stop comfortably, plus spare [m]."""
+    return speed_mps * speed_mps / (2.0 * config.placement_decel_mps2) + config.placement_spare_gap_m
+
+
+def _static(s: float, d: float, rel_heading: float, size: FloatArray, kind: str, role: str, t: int) -> _Track:
+    """A motionless object at (s, d) over ``t`` frames."""
+    zero = np.zeros(t)
+    return _Track(np.full(t, s), np.full(t, d), zero, zero, rel_heading, size, kind, role)
+
+
+def _static_size(rng: np.random.Generator, kind: str, config: AgentConfig) -> FloatArray:
+    ranges = {
+        "TRAFFIC_CONE": config.cone_size_m,
+        "BARRIER": config.barrier_size_m,
+        "CZONE_SIGN": config.sign_size_m,
+        "GENERIC_OBJECT": config.generic_size_m,
+    }[kind]
+    return _size(rng, ranges)
+
+
+def _ego_lane_objects(
+    rng: np.random.Generator,
+    layout: RoadLayout,
+    ego: EgoStart,
+    config: AgentConfig,
+    vehicle: VehicleParameters,
+    times: FloatArray,
+) -> list[_Track]:
+    """The one role ahead in the ego lane (or none)."""
+    weights = np.asarray(config.ego_lane_role_weights, dtype=np.float64)
+    role = config.ego_lane_roles[int(rng.choice(len(weights), p=weights / weights.sum()))]
+    t, dt, v = times.shape[0], float(times[1] - times[0]), ego.speed_mps
+    front, d = vehicle.front_length_m, ego.lane_offset_m
+    if role in ("lead_const", "lead_braking"):
+        size = _size(rng, config.vehicle_size_m)
+        u0 = float(rng.uniform(*config.lead_speed_mps))
+        if role == "lead_const":
+            speed = np.full(t, u0)
+            need = (
+                max(0.0, v * v - u0 * u0) / (2.0 * config.placement_decel_mps2) + config.placement_spare_gap_m
+            )
+        else:
+            decel = float(rng.uniform(*config.lead_brake_decel_mps2))
+            start = float(rng.uniform(*config.lead_brake_start_s))
+            speed = np.where(times < start, u0, np.maximum(u0 - decel * (times - start), 0.0))
+            need = _stopping_gap(v, config) - (u0 * start + u0 * u0 / (2.0 * decel))
+        gap = max(float(rng.uniform(*config.lead_gap_m)), need, config.placement_spare_gap_m)
+        s, ds_dt = _lane_follow(layout, _s_ahead(layout, ego, front, gap, size[0] / 2.0), d, speed, 1.0, dt)
+        return [_Track(s, np.full(t, d), ds_dt, np.zeros(t), 0.0, size, "VEHICLE", role)]
+    if role == "stopped_vehicle":
+        size = _size(rng, config.vehicle_size_m)
+        gap = max(float(rng.uniform(*config.stopped_gap_m)), _stopping_gap(v, config))
+        return [_static(_s_ahead(layout, ego, front, gap, size[0] / 2.0), d, 0.0, size, "VEHICLE", role, t)]
+    if role == "static_in_lane":
+        kind = config.static_types[int(rng.integers(len(config.static_types)))]
+        count = (
+            int(rng.integers(config.static_cone_count[0], config.static_cone_count[1] + 1))
+            if kind == "TRAFFIC_CONE"
+            else 1
+        )
+        gap = max(float(rng.uniform(*config.stopped_gap_m)), _stopping_gap(v, config))
+        lateral = float(rng.uniform(-1.0, 1.0)) * config.static_in_lane_lateral_fraction * layout.lane_width_m
+        out = []
+        for c in range(count):
+            size = _static_size(rng, kind, config)
+            rel = float(rng.uniform(-math.pi, math.pi)) if kind == "TRAFFIC_CONE" else 0.0
+            s = _s_ahead(layout, ego, front, gap + c * config.static_cone_spacing_m, size[0] / 2.0)
+            out.append(_static(s, d + lateral, rel, size, kind, role, t))
+        return out
+    return []
+
+
+def sample_agents(
+    rng: np.random.Generator,
+    layout: RoadLayout,
+    ego: EgoStart,
+    config: AgentConfig,
+    vehicle: VehicleParameters,
+    frame_times_s: FloatArray,
+) -> RoadFrameTracks:
+    """Draw every role (see the module docstring) and return their road-frame tracks over ``frame_times_s [T]``."""
+    times = frame_times_s
+    t, dt, v = times.shape[0], float(times[1] - times[0]), ego.speed_mps
+    front = vehicle.front_length_m
+    ego_half = vehicle.width_m / 2.0 + abs(ego.lateral_offset_m)
+    ego_box = (
+        ego.s_m - vehicle.rear_length_m,
+        ego.s_m + front,
+        ego.lane_offset_m - ego_half,
+        ego.lane_offset_m + ego_half,
+    )
+    placed: list[_Track] = []
+    boxes = [ego_box]
+
+    def add(track: _Track, check: bool = True) -> None:
+        box = track.swept_box()
+        if check and any(_overlaps(box, other, config.swept_clearance_m) for other in boxes):
+            return
+        placed.append(track)
+        if check:
+            boxes.append(box)
+
+    for track in _ego_lane_objects(rng, layout, ego, config, vehicle, times):
+        add(track)
+
+    if layout.num_oncoming_lanes and rng.random() < config.oncoming_probability:
+        lane = int(rng.integers(layout.num_oncoming_lanes))
+        size = _size(rng, config.vehicle_size_m)
+        s0 = ego.s_m + float(rng.uniform(*config.oncoming_ahead_m))
+        d = layout.oncoming_lane_offset_m(lane)
+        s, ds_dt = _lane_follow(
+            layout, s0, d, np.full(t, float(rng.uniform(*config.oncoming_speed_mps))), -1.0, dt
+        )
+        add(_Track(s, np.full(t, d), ds_dt, np.zeros(t), math.pi, size, "VEHICLE", "oncoming"))
+
+    parked = rng.random() < config.parked_probability
+    if layout.num_forward_lanes > 1 and rng.random() < config.adjacent_lane_probability:
+        others = [i for i in range(layout.num_forward_lanes) if i != ego.lane_index]
+        lane = others[int(rng.integers(len(others)))]
+        size = _size(rng, config.vehicle_size_m)
+        s0 = ego.s_m + float(rng.uniform(*config.adjacent_offset_m))
+        u = max(v, config.adjacent_min_speed_mps) * float(rng.uniform(*config.adjacent_speed_factor))
+        d = layout.forward_lane_offset_m(lane)
+        s, ds_dt = _lane_follow(layout, s0, d, np.full(t, u), 1.0, dt)
+        add(_Track(s, np.full(t, d), ds_dt, np.zeros(t), 0.0, size, "VEHICLE", "adjacent_lane"))
+
+    if parked:
+        count = int(rng.integers(config.parked_count[0], config.parked_count[1] + 1))
+        gap = float(rng.uniform(*config.parked_ahead_m))
+        if ego.lane_index == layout.num_forward_lanes - 1:
+            gap = max(gap, _stopping_gap(v, config))
+        for _ in range(count):
+            size = _size(rng, config.vehicle_size_m)
+            d = layout.right_edge_m + float(rng.uniform(*config.parked_intrusion_m)) - size[1] / 2.0
+            s = _s_ahead(layout, ego, front, gap, size[0] / 2.0)
+            add(_static(s, d, 0.0, size, "VEHICLE", "parked", t))
+            gap += size[0] + float(rng.uniform(*config.parked_clearance_m))
+
+    if rng.random() < config.crossing_pedestrian_probability:
+        size = _size(rng, config.pedestrian_size_m)
+        gap = max(float(rng.uniform(*config.crossing_ahead_m)), _stopping_gap(v, config))
+        s0 = _s_ahead(layout, ego, front, gap, 0.0)
+        u = float(rng.uniform(*config.pedestrian_speed_mps))
+        from_right = rng.random() < 0.5
+        offset = float(rng.uniform(*config.sidewalk_offset_m))
+        d0 = layout.right_edge_m - offset if from_right else layout.left_edge_m + offset
+        sign = 1.0 if from_right else -1.0
+        d = d0 + sign * u * times
+        add(
+            _Track(
+                np.full(t, s0),
+                d,
+                np.zeros(t),
+                np.full(t, sign * u),
+                sign * math.pi / 2.0,
+                size,
+                "PEDESTRIAN",
+                "crossing_pedestrian",
+            ),
+            check=False,
+        )
+
+    if rng.random() < config.sidewalk_pedestrian_probability:
+        size = _size(rng, config.pedestrian_size_m)
+        right = rng.random() < 0.5
+        offset = float(rng.uniform(*config.sidewalk_offset_m))
+        d = layout.right_edge_m - offset if right else layout.left_edge_m + offset
+        direction = 1.0 if rng.random() < 0.5 else -1.0
+        s0 = ego.s_m + float(rng.uniform(*config.sidewalk_ahead_m))
+        s, ds_dt = _lane_follow(
+            layout, s0, d, np.full(t, float(rng.uniform(*config.pedestrian_speed_mps))), direction, dt
+        )
+        add(
+            _Track(
+                s,
+                np.full(t, d),
+                ds_dt,
+                np.zeros(t),
+                0.0 if direction > 0 else math.pi,
+                size,
+                "PEDESTRIAN",
+                "sidewalk_pedestrian",
+            )
+        )
+
+    if rng.random() < config.shoulder_object_probability:
+        kind = config.static_types[int(rng.integers(len(config.static_types)))]
+        size = _static_size(rng, kind, config)
+        d = layout.right_edge_m - float(rng.uniform(*config.shoulder_offset_m)) - size[1] / 2.0
+        s = ego.s_m + float(rng.uniform(*config.shoulder_ahead_m))
+        add(_static(s, d, 0.0, size, kind, "static_on_shoulder", t))
+
+    return _stack(placed, t)
+
+
+def _stack(tracks: list[_Track], t: int) -> RoadFrameTracks:
+    """List of tracks -> RoadFrameTracks (all frames valid)."""
+    if not tracks:
+        e2 = np.zeros((0, t))
+        return RoadFrameTracks(
+            e2,
+            e2,
+            e2,
+            e2,
+            np.zeros(0),
+            np.zeros((0, 3)),
+            np.zeros(0, dtype="<U1"),
+            np.zeros(0, dtype="<U1"),
+            np.zeros((0, t), dtype=bool),
+        )
+    return RoadFrameTracks(
+        s_m=np.stack([tr.s for tr in tracks]),
+        d_m=np.stack([tr.d for tr in tracks]),
+        ds_dt_mps=np.stack([tr.ds_dt for tr in tracks]),
+        dd_dt_mps=np.stack([tr.dd_dt for tr in tracks]),
+        rel_heading_rad=np.array([tr.rel_heading for tr in tracks]),
+        size_m=np.stack([tr.size for tr in tracks]),
+        types=np.array([tr.type for tr in tracks]),
+        roles=np.array([tr.role for tr in tracks]),
+        valid=np.ones((len(tracks), t), dtype=bool),
+    )
