@@ -26,6 +26,8 @@ MANIFEST_NAME = "manifest.json"
 MANIFEST_FORMAT_VERSION = 1
 _COMPRESSION = "zstd"
 _TMP_SUFFIX = ".tmp"
+#: Rows per Parquet row group: the writer holds at most this many rows in memory.
+DEFAULT_ROW_GROUP_SIZE = 64
 
 Row = TypeVar("Row")
 
@@ -147,8 +149,9 @@ def prepare_output_directory(directory: str | Path, *, resume: bool, overwrite: 
 class ShardWriter(Generic[Row]):
     """Context manager that buffers rows and writes complete Parquet shards of ``shard_size`` rows.
 
-    Each shard is written as ``part-NNNNN.parquet.tmp``, fsynced, renamed, hashed and only then listed in the
-    manifest (itself replaced atomically). With ``resume=True`` the existing manifest's shards are kept (after
+    Rows stream into the open shard ``part-NNNNN.parquet.tmp`` one row group at a time (memory stays at one row
+    group); a full shard is closed, fsynced, renamed, hashed and only then listed in the manifest (itself replaced
+    atomically). With ``resume=True`` the existing manifest's shards are kept (after
     checking their hashes), stray temporary files are removed, and ``rows_done`` says where to continue.
     On a clean exit the manifest is marked complete; on an exception the buffered partial shard is discarded.
     """
@@ -163,6 +166,7 @@ class ShardWriter(Generic[Row]):
         config: dict[str, Any],
         shard_size: int,
         resume: bool = False,
+        row_group_size: int = DEFAULT_ROW_GROUP_SIZE,
     ) -> None:
         if shard_size < 1:
             raise ShardError(f"{directory}: shard size must be >= 1, got {shard_size}")
@@ -171,7 +175,11 @@ class ShardWriter(Generic[Row]):
         self.schema = schema
         self.to_table = to_table
         self.shard_size = shard_size
+        self.row_group_size = min(row_group_size, shard_size)
         self._buffer: list[Row] = []
+        self._shard_rows = 0
+        self._parquet: pq.ParquetWriter | None = None
+        self._tmp_path: Path | None = None
         schema_version = int((schema.metadata or {}).get(b"schema_version", b"0"))
         self.manifest = Manifest(kind=kind, schema_version=schema_version, config=config)
         if resume and (self.directory / MANIFEST_NAME).exists():
@@ -208,31 +216,50 @@ class ShardWriter(Generic[Row]):
         return self
 
     def write(self, row: Row) -> None:
-        """Buffer one row; flush a shard when the buffer is full."""
+        """Buffer one row; write a row group when the buffer is full, finish the shard at ``shard_size`` rows."""
         self._buffer.append(row)
-        if len(self._buffer) >= self.shard_size:
-            self.flush()
+        if len(self._buffer) >= self.row_group_size:
+            self._write_row_group()
+        if self._shard_rows >= self.shard_size:
+            self._finish_shard()
 
-    def flush(self) -> None:
-        """Write the buffered rows as one complete shard (no-op when empty)."""
+    def _write_row_group(self) -> None:
         if not self._buffer:
             return
         table = self.to_table(self._buffer).cast(self.schema)
-        name = f"part-{len(self.manifest.shards):05d}.parquet"
-        final = self.directory / name
-        tmp = final.with_name(name + _TMP_SUFFIX)
-        pq.write_table(table, tmp, compression=_COMPRESSION)
+        if self._parquet is None:
+            self._tmp_path = self.directory / f"part-{len(self.manifest.shards):05d}.parquet{_TMP_SUFFIX}"
+            self._parquet = pq.ParquetWriter(self._tmp_path, self.schema, compression=_COMPRESSION)
+        self._parquet.write_table(table)
+        self._shard_rows += table.num_rows
+        self._buffer = []
+        del table
+        pa.default_memory_pool().release_unused()  # keep RSS flat while streaming many row groups
+
+    def _finish_shard(self) -> None:
+        """Close the open shard, fsync, rename, hash, then list it in the manifest."""
+        self._write_row_group()
+        if self._parquet is None or self._tmp_path is None:
+            return
+        self._parquet.close()
+        self._parquet = None
+        tmp, self._tmp_path = self._tmp_path, None
         with open(tmp, "rb+") as handle:
             os.fsync(handle.fileno())
+        final = tmp.with_name(tmp.name[: -len(_TMP_SUFFIX)])
         os.replace(tmp, final)
-        entry = ShardEntry(file=name, rows=table.num_rows, sha256=sha256_file(final))
+        entry = ShardEntry(file=final.name, rows=self._shard_rows, sha256=sha256_file(final))
+        self._shard_rows = 0
         self.manifest = _replace_shards(self.manifest, self.manifest.shards + (entry,))
         _write_json_atomic(self.directory / MANIFEST_NAME, self.manifest.to_json())
-        self._buffer = []
+
+    def flush(self) -> None:
+        """Finish the current shard now, even if it holds fewer than ``shard_size`` rows (no-op when empty)."""
+        self._finish_shard()
 
     def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
         if exc_type is None:
-            self.flush()
+            self._finish_shard()
             self.manifest = Manifest(
                 kind=self.manifest.kind,
                 schema_version=self.manifest.schema_version,
@@ -241,6 +268,10 @@ class ShardWriter(Generic[Row]):
                 complete=True,
             )
             _write_json_atomic(self.directory / MANIFEST_NAME, self.manifest.to_json())
+        elif self._parquet is not None and self._tmp_path is not None:
+            self._parquet.close()
+            self._tmp_path.unlink(missing_ok=True)
+        self._parquet = None
         self._buffer = []
 
 
