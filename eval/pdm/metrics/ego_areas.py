@@ -1,0 +1,153 @@
+"""Ego areas per frame (NavSim ``PDMScorer._calculate_ego_area``): multiple lanes, non-drivable, oncoming."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from eval.pdm.geometry import BBCoordsIndex, BoolArray
+from eval.pdm.inputs import FloatArray, IntArray
+from eval.pdm.prepared import DrivableMap
+
+
+@dataclass(frozen=True)
+class EgoAreas:
+    """Flags ``[P, T] bool``: ``multiple_lanes`` (corners in > 1 lane, none holding all 4), ``non_drivable`` (a
+    corner outside every ROADBLOCK / INTERSECTION / DRIVABLE_AREA / CARPARK_AREA), ``oncoming`` (centre in no
+    on-route lane or connector), ``center_in_intersection`` and ``rear_axle_in_intersection`` (strictly inside an
+    INTERSECTION polygon)."""
+
+    multiple_lanes: BoolArray
+    non_drivable: BoolArray
+    oncoming: BoolArray
+    center_in_intersection: BoolArray
+    rear_axle_in_intersection: BoolArray
+
+    @property
+    def lateral_at_fault(self) -> BoolArray:
+        """``[P, T]``: multiple lanes or non-drivable (turns lateral collisions at fault, widens TTC)."""
+        return self.multiple_lanes | self.non_drivable
+
+
+def area_flags(
+    corners_in: BoolArray,
+    center_in: BoolArray,
+    lane_idx: IntArray,
+    area_idx: IntArray,
+    on_route_idx: IntArray,
+) -> tuple[BoolArray, BoolArray, BoolArray]:
+    """Kernel: ``corners_in [..., 4, M]``, ``center_in [..., M]`` -> (multiple_lanes, non_drivable, oncoming) ``[...]``."""
+    lane_counts = corners_in[..., lane_idx].sum(axis=-2)  # [..., L] corners per lane polygon
+    multiple = ((lane_counts > 0).sum(axis=-1) > 1) & np.all(lane_counts != 4, axis=-1)
+    corner_hits = corners_in[..., area_idx].sum(axis=-1)  # [..., 4] drivable polygons per corner
+    non_drivable = (corner_hits > 0).sum(axis=-1) < 4
+    oncoming = center_in[..., on_route_idx].sum(axis=-1) == 0
+    return multiple, non_drivable, oncoming
+
+
+class _SortedPoints:
+    """Points sorted by x once, so each polygon's bounding box selects its candidates by binary search."""
+
+    def __init__(self, points: FloatArray) -> None:
+        self.x, self.y = points[:, 0], points[:, 1]
+        self.order = np.argsort(self.x)
+        self.sorted_x = self.x[self.order]
+
+    def in_box(self, box: FloatArray) -> IntArray:
+        """Indices of points inside the closed box (xmin, ymin, xmax, ymax)."""
+        lo = np.searchsorted(self.sorted_x, box[0], side="left")
+        hi = np.searchsorted(self.sorted_x, box[2], side="right")
+        idx = self.order[lo:hi]
+        return idx[(self.y[idx] >= box[1]) & (self.y[idx] <= box[3])]
+
+
+def _inside_any(
+    drivable_map: DrivableMap,
+    pts: _SortedPoints,
+    polygon_idx: IntArray,
+    n: int,
+    known: BoolArray | None = None,
+) -> BoolArray:
+    """``[n]``: point strictly inside at least one of the polygons (``known`` points are taken as inside; tested
+    in map order, found points skipped)."""
+    found = np.zeros(n, dtype=bool) if known is None else known.copy()
+    for j in polygon_idx:
+        cand = pts.in_box(drivable_map.bounds[j])
+        cand = cand[~found[cand]]
+        if cand.size:
+            found[cand] = shapely.contains_xy(drivable_map.polygons[j], pts.x[cand], pts.y[cand])
+    return found
+
+
+def _first_container(
+    drivable_map: DrivableMap, pts: _SortedPoints, polygon_idx: IntArray, n: int
+) -> IntArray:
+    """``[n]``: index of the first polygon (in ``polygon_idx`` order) strictly containing each point, -1 if none."""
+    found = np.full(n, -1, dtype=np.int64)
+    for j in polygon_idx:
+        cand = pts.in_box(drivable_map.bounds[j])
+        cand = cand[found[cand] < 0]
+        if cand.size:
+            found[cand[shapely.contains_xy(drivable_map.polygons[j], pts.x[cand], pts.y[cand])]] = j
+    return found
+
+
+def compute_ego_areas(drivable_map: DrivableMap, coords: FloatArray, rear_axle_xy: FloatArray) -> EgoAreas:
+    """Ego areas of ``coords [P, T, 5, 2]`` (BBCoordsIndex) and ``rear_axle_xy [P, T, 2]`` (sparse, same flags as
+    ``area_flags`` on the dense containment table)."""
+    p, t = coords.shape[:2]
+    poses = p * t
+    corners_xy = coords[:, :, : BBCoordsIndex.CENTER].reshape(-1, 2)
+    cx, cy = corners_xy[:, 0], corners_xy[:, 1]
+    centers = _SortedPoints(coords[:, :, BBCoordsIndex.CENTER].reshape(-1, 2))
+    rears = _SortedPoints(rear_axle_xy.reshape(-1, 2))
+    # Centre lane first (on-route lanes tried first, so "centre in an on-route lane" falls out); most poses lie
+    # in it entirely, which resolves their multiple-lanes flag. Corners inside a lane that is covered by a
+    # drivable-area polygon are drivable without testing the area polygons.
+    on_route = np.isin(drivable_map.lane_idx, drivable_map.on_route_lane_idx)
+    lane_order = np.concatenate([drivable_map.lane_idx[on_route], drivable_map.lane_idx[~on_route]])
+    lane_of_center = _first_container(drivable_map, centers, lane_order, poses)
+    center_on_route = np.isin(lane_of_center, drivable_map.on_route_lane_idx)
+    resolved = np.zeros(poses, dtype=bool)
+    drivable = np.zeros(poses * 4, dtype=bool)
+    for j in np.unique(lane_of_center[lane_of_center >= 0]):
+        pose = np.flatnonzero(lane_of_center == j)
+        pts = (pose[:, None] * 4 + np.arange(4)).reshape(-1)
+        inside = shapely.contains_xy(drivable_map.polygons[j], cx[pts], cy[pts])
+        resolved[pose[inside.reshape(-1, 4).all(axis=1)]] = True
+        if drivable_map.lane_in_area[j]:
+            drivable[pts[inside]] = True
+    # Multiple lanes: count lanes holding >= 1 corner; a lane holding all 4 clears the flag. Only the
+    # unresolved poses' corners take part (their own sorted set).
+    lanes_touched = np.zeros(poses, dtype=np.int64)
+    any_full = resolved.copy()
+    open_pts = (np.flatnonzero(~resolved)[:, None] * 4 + np.arange(4)).reshape(-1)
+    rest = _SortedPoints(corners_xy[open_pts])
+    for j in drivable_map.lane_idx:
+        cand = rest.in_box(drivable_map.bounds[j])
+        cand = cand[~any_full[open_pts[cand] // 4]]
+        if cand.size == 0:
+            continue
+        hit = open_pts[cand[shapely.contains_xy(drivable_map.polygons[j], rest.x[cand], rest.y[cand])]]
+        if drivable_map.lane_in_area[j]:
+            drivable[hit] = True
+        per_pose = np.bincount(hit // 4, minlength=poses)
+        lanes_touched += per_pose > 0
+        any_full |= per_pose == 4
+    # Drivable area: corners not yet known to be drivable against the area polygons.
+    unknown = np.flatnonzero(~drivable)
+    pending = _SortedPoints(corners_xy[unknown])
+    drivable[unknown] = _inside_any(drivable_map, pending, drivable_map.area_idx, unknown.size)
+    corner_ok = drivable.reshape(poses, 4)
+    center_inter = _inside_any(drivable_map, centers, drivable_map.intersection_idx, poses)
+    rear_inter = _inside_any(drivable_map, rears, drivable_map.intersection_idx, poses)
+    shape = (p, t)
+    return EgoAreas(
+        multiple_lanes=((lanes_touched > 1) & ~any_full).reshape(shape),
+        non_drivable=(corner_ok.sum(axis=-1) < 4).reshape(shape),
+        oncoming=(~center_on_route).reshape(shape),
+        center_in_intersection=center_inter.reshape(shape),
+        rear_axle_in_intersection=rear_inter.reshape(shape),
+    )

@@ -1,0 +1,320 @@
+"""Per-scene structures of the scorer, built once from a ``SceneInputs`` and reused for every proposal and horizon.
+
+Shape letters: ``O`` obstacles (LogReplay agents, then red-light lane connectors), ``T`` frames (0.1 s),
+``M`` drivable-map polygons (input order), ``C`` centerline points, ``Hh`` history-comfort padding states.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from scipy.interpolate import interp1d
+
+from eval.pdm.config import DEFAULT_CONFIG, ScorerConfig
+from eval.pdm.geometry import (
+    BoolArray,
+    ObjectArray,
+    bounds_of_points,
+    box_corners,
+    ego_coords,
+    polygons_from_corners,
+)
+from eval.pdm.inputs import (
+    AGENT_TYPES,
+    STATE_SIZE,
+    AgentIndex,
+    FloatArray,
+    InputError,
+    IntArray,
+    SceneInputs,
+    StateIndex,
+    StrArray,
+    TrafficLightStatus,
+    VehicleParameters,
+    str_array,
+)
+
+
+@dataclass(frozen=True)
+class Obstacles:
+    """Occupancy of every 0.1 s frame: NavSim's per-frame occupancy maps as arrays.
+
+    ``tokens: [O]`` (agent track tokens, then ``red_light_<id>``); ``is_red_light, is_agent_type, is_stopped: [O]
+    bool`` (attributes of the *first* occurrence, as ``PDMObservation.unique_objects``); ``present: [O, T] bool``;
+    ``polygons: [O, T] object`` (None where absent, prepared); ``bounds: [O, T, 4]`` (NaN where absent);
+    ``centroids: [O, T, 2]`` polygon centroids [m]; ``corners: [O, T, 4, 2]`` box corners FL, RL, RR, FR (NaN for
+    red lights and absent frames); ``removed_tokens`` objects LogReplay dropped at t = 0;
+    ``ttc_window_bounds: [O, T - k, 4]`` union of each agent's bounds over frames t ... t + k (k = the largest TTC
+    projection, NaN for red lights / never present), the TTC broad phase.
+    """
+
+    tokens: StrArray
+    is_red_light: BoolArray
+    is_agent_type: BoolArray
+    is_stopped: BoolArray
+    present: BoolArray
+    polygons: ObjectArray
+    bounds: FloatArray
+    centroids: FloatArray
+    corners: FloatArray
+    removed_tokens: StrArray
+    ttc_window_bounds: FloatArray
+
+    @property
+    def count(self) -> int:
+        """O."""
+        return int(self.tokens.shape[0])
+
+
+@dataclass(frozen=True)
+class DrivableMap:
+    """NavSim's ``PDMDrivableMap`` in input order: ``polygons: [M]`` (prepared), ``bounds: [M, 4]``, ``tokens``,
+    ``layers: [M] str``; index arrays of the layer groups the scorer uses."""
+
+    tokens: StrArray
+    layers: StrArray
+    polygons: ObjectArray
+    bounds: FloatArray
+    area_idx: IntArray  # ROADBLOCK, INTERSECTION, DRIVABLE_AREA, CARPARK_AREA (drivable area for DAC)
+    lane_idx: IntArray  # LANE, LANE_CONNECTOR (multiple-lanes flag)
+    on_route_lane_idx: IntArray  # lanes / connectors whose token is in the route (oncoming flag)
+    intersection_idx: IntArray  # INTERSECTION (DDC, LK and TTC exceptions)
+    lane_in_area: (
+        BoolArray  # [M] lane polygon covered by a drivable-area polygon: its interior points are drivable
+    )
+
+
+@dataclass(frozen=True)
+class PreparedScene:
+    """Everything per scene the metrics need, as arrays: obstacles, drivable map, centerline, padded history.
+
+    ``centerline_xy: [C, 2]``, ``centerline: shapely LineString`` (NavSim ``PDMPath.linestring``);
+    ``lane_keeping_band``: prepared buffers of the centerline at the LK limit -/+ a margin (inner, outer): a point
+    strictly inside the inner one is certainly within the limit, one outside the outer one certainly beyond it;
+    only points between them need the exact distance.
+    ``history_states: [Hh, 11]`` human past at t = -1.5 ... -0.2 s (NavSim's history-comfort padding).
+    """
+
+    token: str
+    vehicle: VehicleParameters
+    num_frames: int
+    obstacles: Obstacles
+    drivable_map: DrivableMap
+    centerline_xy: FloatArray
+    centerline: object
+    lane_keeping_band: tuple[object, object]
+    history_states: FloatArray | None
+
+
+#: Margin around the lane-keeping limit for the buffered pre-test [m]; far above GEOS's buffer approximation
+#: error (chords on arcs, <= 0.01 m at this radius and 16 segments per quadrant, input simplification 1 %).
+_LANE_KEEPING_BAND_MARGIN_M = 0.05
+
+_AREA_LAYERS = ("ROADBLOCK", "INTERSECTION", "DRIVABLE_AREA", "CARPARK_AREA")
+_LANE_LAYERS = ("LANE", "LANE_CONNECTOR")
+
+
+def _prepared(polygons: ObjectArray) -> ObjectArray:
+    """Prepare non-empty shapely geometries in place of use (GEOS prepared predicates); returns the array."""
+    mask = ~shapely.is_missing(polygons) if polygons.size else np.zeros(0, dtype=bool)
+    if mask.any():
+        shapely.prepare(polygons[mask])
+    return polygons
+
+
+def initial_ego_polygon(inputs: SceneInputs) -> object:
+    """The ego footprint at t = 0 (nuPlan ``car_footprint.oriented_box.geometry``)."""
+    coords = ego_coords(inputs.initial_state[None, None], inputs.vehicle)[0]
+    return polygons_from_corners(coords)[0]
+
+
+def build_obstacles(inputs: SceneInputs, config: ScorerConfig) -> Obstacles:
+    """LogReplay agents (t = 0 overlaps with the ego removed from all frames) plus red on-route connectors."""
+    agents = inputs.agents
+    num_frames = int(agents.time_us.shape[0])
+    states = agents.states
+    corners = box_corners(
+        states[..., AgentIndex.X : AgentIndex.Y + 1],
+        states[..., AgentIndex.HEADING],
+        states[..., AgentIndex.LENGTH],
+        states[..., AgentIndex.WIDTH],
+    )  # [A, T, 4, 2]
+    # 1. LogReplayTrafficAgents.simulate_environment: drop every object whose t = 0 box intersects the ego box.
+    ego0 = initial_ego_polygon(inputs)
+    valid0 = agents.valid[:, 0] if num_frames else np.zeros(agents.num_agents, dtype=bool)
+    boxes0 = np.full(agents.num_agents, None, dtype=object)
+    if valid0.any():
+        boxes0[valid0] = polygons_from_corners(corners[valid0, 0])
+    overlap0 = np.zeros(agents.num_agents, dtype=bool)
+    if valid0.any():
+        overlap0[valid0] = shapely.intersects(boxes0[valid0], ego0)
+    keep = np.flatnonzero(~overlap0)
+    valid = agents.valid[keep]
+    # 2. First occurrence per token (PDMObservation.update_detections_tracks keeps the first frame's object).
+    first = np.argmax(valid, axis=1) if keep.size else np.zeros(0, dtype=np.int64)
+    first_states = states[keep, first] if keep.size else np.zeros((0, states.shape[-1]))
+    first_speed = np.hypot(first_states[:, AgentIndex.VELOCITY_X], first_states[:, AgentIndex.VELOCITY_Y])
+    types = agents.types[keep]
+    is_agent_type = np.isin(types, config.agent_types)
+    is_moving_class = np.isin(
+        types, AGENT_TYPES
+    )  # nuPlan ``Agent`` instances; static objects count as stopped
+    is_stopped = ~is_moving_class | (first_speed <= config.collision_stopped_speed_mps)
+    polys = np.full((keep.size, num_frames), None, dtype=object)
+    if valid.any():
+        polys[valid] = polygons_from_corners(corners[keep][valid])
+    bounds = np.full((keep.size, num_frames, 4), np.nan)
+    bounds[valid] = bounds_of_points(corners[keep][valid])
+    centroids = np.full((keep.size, num_frames, 2), np.nan)
+    if valid.any():
+        centroids[valid] = shapely.get_coordinates(shapely.centroid(polys[valid]))
+    # 3. Red lights: RED connectors on the route, the connector polygon, token ``red_light_<id>``.
+    tl = inputs.traffic_lights
+    route_ids = set(inputs.route.lane_ids.tolist())
+    red = tl.status == int(TrafficLightStatus.RED)
+    lit = [
+        k
+        for k in range(tl.lane_connector_ids.shape[0])
+        if str(tl.lane_connector_ids[k]) in route_ids and red[k].any()
+    ]
+    map_tokens = inputs.map.tokens.tolist()
+    map_polys = inputs.map.polygons.to_shapely()
+    rl_polys = np.full((len(lit), num_frames), None, dtype=object)
+    rl_bounds = np.full((len(lit), num_frames, 4), np.nan)
+    rl_present = np.zeros((len(lit), num_frames), dtype=bool)
+    for row, k in enumerate(lit):
+        cid = str(tl.lane_connector_ids[k])
+        if cid not in map_tokens:
+            raise InputError(
+                "traffic_lights.lane_connector_ids",
+                f"red on-route connector {cid!r} not in the map",
+                inputs.token,
+            )
+        if tl.time_us.shape[0] != num_frames or not np.array_equal(tl.time_us, agents.time_us):
+            raise InputError(
+                "traffic_lights.time_us", "must match agents.time_us frame for frame", inputs.token
+            )
+        poly = map_polys[map_tokens.index(cid)]
+        rl_present[row] = red[k]
+        rl_polys[row, red[k]] = poly
+        rl_bounds[row, red[k]] = np.asarray(shapely.bounds(poly))
+    rl_tokens = [f"{config.red_light_token_prefix}_{tl.lane_connector_ids[k]}" for k in lit]
+    n_rl = len(lit)
+    max_k = max(config.ttc_future_frames)
+    if num_frames > max_k:
+        windows = np.lib.stride_tricks.sliding_window_view(bounds, max_k + 1, axis=1)  # [A, T - k, 4, k + 1]
+        with np.errstate(invalid="ignore"):
+            window_bounds = np.concatenate(
+                [np.fmin.reduce(windows[:, :, :2], axis=-1), np.fmax.reduce(windows[:, :, 2:], axis=-1)],
+                axis=-1,
+            )
+    else:
+        window_bounds = np.zeros((keep.size, 0, 4))
+    all_polys = np.concatenate([polys, rl_polys], axis=0)
+    _prepared(all_polys.reshape(-1))
+    return Obstacles(
+        tokens=str_array(list(agents.tokens[keep].tolist()) + rl_tokens),
+        is_red_light=np.concatenate([np.zeros(keep.size, dtype=bool), np.ones(n_rl, dtype=bool)]),
+        is_agent_type=np.concatenate([is_agent_type, np.zeros(n_rl, dtype=bool)]),
+        is_stopped=np.concatenate([is_stopped, np.ones(n_rl, dtype=bool)]),
+        present=np.concatenate([valid, rl_present], axis=0),
+        polygons=all_polys,
+        bounds=np.concatenate([bounds, rl_bounds], axis=0),
+        centroids=np.concatenate([centroids, np.full((n_rl, num_frames, 2), np.nan)], axis=0),
+        corners=np.concatenate(
+            [
+                np.where(valid[..., None, None], corners[keep], np.nan),
+                np.full((n_rl, num_frames, 4, 2), np.nan),
+            ],
+            axis=0,
+        ),
+        removed_tokens=agents.tokens[overlap0],
+        ttc_window_bounds=np.concatenate(
+            [window_bounds, np.full((n_rl,) + window_bounds.shape[1:], np.nan)], axis=0
+        ),
+    )
+
+
+def build_drivable_map(inputs: SceneInputs) -> DrivableMap:
+    """The drivable map in input order with NavSim's layer groups."""
+    sub = inputs.map.drivable_subset()
+    polys = _prepared(sub.polygons.to_shapely())
+    bounds = np.asarray(shapely.bounds(polys)).reshape(-1, 4)
+    layers = sub.layers
+    lane = np.isin(layers, _LANE_LAYERS)
+    on_route = lane & np.isin(sub.tokens, inputs.route.lane_ids)
+    area_idx = np.flatnonzero(np.isin(layers, _AREA_LAYERS))
+    lane_in_area = np.zeros(layers.shape[0], dtype=bool)
+    for j in np.flatnonzero(lane):
+        lane_in_area[j] = bool(area_idx.size) and bool(shapely.covers(polys[area_idx], polys[j]).any())
+    return DrivableMap(
+        tokens=sub.tokens,
+        layers=layers,
+        polygons=polys,
+        bounds=bounds,
+        area_idx=area_idx,
+        lane_idx=np.flatnonzero(lane),
+        on_route_lane_idx=np.flatnonzero(on_route),
+        intersection_idx=np.flatnonzero(layers == "INTERSECTION"),
+        lane_in_area=lane_in_area,
+    )
+
+
+def history_padding(inputs: SceneInputs, config: ScorerConfig) -> FloatArray:
+    """Human past at ``arange(start, end, 0.1 s)[:-1]`` -> ``[Hh, 11]`` (NavSim ``_calculate_history_comfort``).
+
+    Like nuPlan's ``InterpolatedTrajectory``: x, y, velocity, acceleration, steering linear in time, heading
+    unwrapped then linear and wrapped; steering rate, angular velocity and angular acceleration 0.
+    """
+    past = inputs.past
+    t = past.time_us.astype(np.float64)
+    start, end = int(past.time_us[0]), int(past.time_us[-1])
+    times = np.arange(start, end, config.history_interval_us, dtype=np.int64)
+    times = np.clip(times, start, end)[:-1]
+    out = np.zeros((times.shape[0], STATE_SIZE), dtype=np.float64)
+    if times.shape[0] == 0:
+        return out
+    linear_cols = [
+        StateIndex.X,
+        StateIndex.Y,
+        StateIndex.VELOCITY_X,
+        StateIndex.VELOCITY_Y,
+        StateIndex.ACCELERATION_X,
+        StateIndex.ACCELERATION_Y,
+        StateIndex.STEERING_ANGLE,
+    ]
+    linear = interp1d(t, past.states[:, linear_cols], axis=0)(times.astype(np.float64))
+    heading = interp1d(t, np.unwrap(past.states[:, [StateIndex.HEADING]], axis=0), axis=0)(
+        times.astype(np.float64)
+    )
+    heading = (heading + np.pi) % (2.0 * np.pi) - np.pi  # nuPlan principal_value
+    out[:, linear_cols] = linear
+    out[:, StateIndex.HEADING] = heading[:, 0]
+    return out
+
+
+def prepare_scene(
+    inputs: SceneInputs, config: ScorerConfig = DEFAULT_CONFIG, with_history: bool = True
+) -> PreparedScene:
+    """Build the per-scene structures once (obstacles per frame, drivable map, centerline, history padding)."""
+    centerline_xy = np.ascontiguousarray(inputs.route.centerline[:, :2], dtype=np.float64)
+    line = shapely.linestrings(centerline_xy)
+    shapely.prepare(line)
+    limit = config.lane_keeping_deviation_limit_m
+    inner = shapely.buffer(line, max(limit - _LANE_KEEPING_BAND_MARGIN_M, 0.0), quad_segs=16)
+    outer = shapely.buffer(line, limit + _LANE_KEEPING_BAND_MARGIN_M, quad_segs=16)
+    shapely.prepare(inner)
+    shapely.prepare(outer)
+    return PreparedScene(
+        token=inputs.token,
+        vehicle=inputs.vehicle,
+        num_frames=int(inputs.agents.time_us.shape[0]),
+        obstacles=build_obstacles(inputs, config),
+        drivable_map=build_drivable_map(inputs),
+        centerline_xy=centerline_xy,
+        centerline=line,
+        lane_keeping_band=(inner, outer),
+        history_states=history_padding(inputs, config) if with_history else None,
+    )
