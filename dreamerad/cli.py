@@ -22,6 +22,7 @@ class GroupRef:
 #: Subcommand name -> implementing module. Only the chosen one is imported.
 GROUPS: dict[str, GroupRef] = {
     "scenes": GroupRef("dreamerad_data.commands.scenes", "scenes", "Synthesize, inspect and show scene shards."),
+    "golden": GroupRef("eval.pdm.golden_check", "golden_command", "Check eval.pdm against NavSim golden vectors."),
     "import": GroupRef("dreamerad_data.commands.importers", "import_group", "Import NavSim metric caches as scene shards."),
 }
 
@@ -60,7 +61,7 @@ def main(argv: list[str] | None = None) -> None:
     """Console-script entry point: run the command; input errors become one line on stderr and exit 2."""
     args = sys.argv[1:] if argv is None else argv
     try:
-        root.main(args=args, prog_name="dreamerad", standalone_mode=False)
+        status = root.main(args=args, prog_name="dreamerad", standalone_mode=False)
     except click.exceptions.Abort:
         click.echo("aborted", err=True)
         sys.exit(130)
@@ -74,3 +75,5 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(2)
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
+    if isinstance(status, int) and status != 0:  # click returns a command's ctx.exit(code) in this mode
+        sys.exit(status)
