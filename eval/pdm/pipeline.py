@@ -28,7 +28,7 @@ from eval.pdm.inputs import DRIVABLE_MAP_LAYERS, BoolArray, EgoStates, FloatArra
 from eval.pdm.metrics.comfort import two_frame_extended_comfort
 from eval.pdm.metrics.scorer import ScoreResult, score_states
 from eval.pdm.prepared import PreparedScene, prepare_scene
-from eval.pdm.simulate import SimulatorConfig, simulate, simulate_states
+from eval.pdm.simulate import SimulatorConfig, simulate, simulate_states, trajectory_to_states
 from eval.pdm.simulate.interpolate import interpolate_states
 from eval.pdm.versions import library_versions, toolkit_version
 
@@ -188,11 +188,19 @@ def score(
     initial = inputs.initial_state
     vehicle = inputs.vehicle
 
-    # 1. Simulate the reference and the proposals (the LQR + bicycle treats rows independently).
-    reference_samples = reference_to_states(inputs.reference, simulator_config)
-    reference_states = simulate_states(initial, reference_samples[None], vehicle, simulator_config, token)[0]
-    proposal_states = simulate(initial, inputs.time_us, poses, interval_s, vehicle, simulator_config, token)
-    batch = np.concatenate([reference_states[None], proposal_states], axis=0)
+    # 1. Resample the reference, the proposals and (for the filter) the human future, then simulate them in one
+    #    batch (the LQR + bicycle treats rows independently, so batching does not change any row).
+    num_p = poses.shape[0]
+    samples = [reference_to_states(inputs.reference, simulator_config)[None]]
+    samples.append(trajectory_to_states(initial, inputs.time_us, poses, interval_s, simulator_config.horizon_s,
+                                        simulator_config.interval_s, token))
+    if human_filter:
+        human_poses = _check_poses(inputs.human_future[None], "human_future", token)
+        samples.append(trajectory_to_states(initial, inputs.time_us, human_poses, interval_s,
+                                            simulator_config.horizon_s, simulator_config.interval_s, token))
+    simulated = simulate_states(initial, np.concatenate(samples), vehicle, simulator_config, token)
+    reference_states, proposal_states = simulated[0], simulated[1 : num_p + 1]
+    batch = simulated[: num_p + 1]
 
     # 2. Score: row 0 is the reference.
     raw = score_states(prepared, batch, scorer_config, horizons_s, pairwise=(mode == "pairwise"))
@@ -207,8 +215,7 @@ def score(
     changed = np.zeros(sub.shape, dtype=bool)
     human: ScoreResult | None = None
     if human_filter:
-        human_poses = _check_poses(inputs.human_future[None], "human_future", token)
-        human_states = simulate(initial, inputs.time_us, human_poses, interval_s, vehicle, simulator_config, token)
+        human_states = simulated[num_p + 1 :]
         human = score_states(
             dataclasses.replace(prepared, history_states=None), human_states, scorer_config, horizons_s, pairwise=False
         )
@@ -220,7 +227,6 @@ def score(
         )
 
     # 4. Two-frame extended comfort against the plans made 0.5 s earlier, then the final scores.
-    num_p = poses.shape[0]
     ec = np.full(num_p, np.nan)
     if previous is not None:
         previous_poses = _check_poses(previous.poses, "previous.poses", token)

@@ -1,0 +1,32 @@
+"""Smoke test of the benchmark scripts at tiny sizes: they run and print their ratio lines (no timing asserts)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from conftest import GOLDEN_DEV, REPO_ROOT
+
+
+def _run(script: str, *args: str) -> str:
+    done = subprocess.run(
+        [sys.executable, script, *args], capture_output=True, text=True, timeout=300, cwd=REPO_ROOT / "benchmarks"
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done.stdout
+
+
+def test_pdm_score_benchmark_prints_its_ratios():
+    if not GOLDEN_DEV.is_file():
+        pytest.skip("golden vectors not found")
+    out = _run("bench_pdm_score.py", "--repeats", "1", "--sizes", "2", "4")
+    lines = out.strip().splitlines()
+    assert any(line.split()[:1] == ["4"] and len(line.split()) >= 4 for line in lines)  # P, 1h, 8h, 8h/1h
+    assert "ratio 4/2 at one horizon" in lines[-1]
+
+
+def test_synth_benchmark_prints_throughput_and_rss():
+    out = _run("bench_synth.py", "--n", "30", "--shard-size", "10")
+    assert "x the 50 scenes/s target" in out
