@@ -23,6 +23,10 @@ class GroupRef:
 GROUPS: dict[str, GroupRef] = {
     "scenes": GroupRef("dreamerad_data.commands.scenes", "scenes", "Synthesize, inspect and show scene shards."),
     "golden": GroupRef("eval.pdm.golden_check", "golden_command", "Check eval.pdm against NavSim golden vectors."),
+    "vocab": GroupRef("dreamerad_data.commands.vocab", "vocab", "Build and inspect trajectory vocabularies."),
+    "labels": GroupRef("dreamerad_data.commands.labels", "labels", "Score filtered vocabularies into reward-label shards."),
+    "agents": GroupRef("dreamerad_data.commands.agents", "agents", "Run baseline agents into submissions."),
+    "evaluate": GroupRef("eval.leaderboard.commands", "evaluate", "EPDMS leaderboard evaluation of a submission."),
     "import": GroupRef("dreamerad_data.commands.importers", "import_group", "Import NavSim metric caches as scene shards."),
 }
 
