@@ -1,0 +1,95 @@
+"""``dreamerad labels``: score each scene's filtered vocabulary into reward-label shards.
+
+``make_labels`` is the plain typed function; the click command ``labels`` is a thin wrapper that prints.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import click
+import numpy as np
+
+from dreamerad_data.labels.backends import BACKENDS
+from dreamerad_data.labels.filter import FilterConfig
+from dreamerad_data.labels.job import (
+    DEFAULT_LABEL_SHARD_SIZE,
+    DEFAULT_ROW_GROUP_SCENES,
+    LabelsResult,
+    run_labels,
+)
+from dreamerad_data.labels.pipeline import LabelConfig
+from dreamerad_data.vocab import load_vocabulary
+
+
+def make_labels(
+    scenes: str | Path,
+    vocab: str | Path,
+    out: str | Path,
+    *,
+    workers: int = 1,
+    backend: str = "local",
+    resume: bool = False,
+    overwrite: bool = False,
+    filter_config: FilterConfig | None = None,
+    human_filter: bool = False,
+    shard_size: int = DEFAULT_LABEL_SHARD_SIZE,
+    row_group_scenes: int = DEFAULT_ROW_GROUP_SCENES,
+    candidates: str | Path | None = None,
+    progress: bool = True,
+) -> LabelsResult:
+    """Label the scenes in ``scenes`` against the vocabulary file ``vocab`` into shards at ``out``; ``candidates``
+    an ``.npz`` of per-scene vocabulary rows (key = scene token) that replaces the filter."""
+    vocabulary = load_vocabulary(vocab)
+    given = load_candidates(candidates) if candidates is not None else None
+    config = LabelConfig(filter=filter_config or FilterConfig(), human_filter=human_filter)
+    return run_labels(
+        scenes, vocabulary, out, config=config, backend=backend, workers=workers, resume=resume,
+        overwrite=overwrite, shard_size=shard_size, row_group_scenes=row_group_scenes, candidates=given,
+        progress=progress,
+    )
+
+
+def load_candidates(path: str | Path) -> dict[str, np.ndarray]:
+    """``.npz`` of per-scene candidate sets (key = scene token, value = [K] vocabulary rows) -> dict."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {str(token): np.asarray(data[token], dtype=np.int64) for token in data.files}
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"--candidates {path}: cannot read per-scene candidate sets ({exc})") from None
+
+
+@click.command("labels")
+@click.option("--scenes", type=click.Path(path_type=Path), required=True, help="Scene shard directory.")
+@click.option("--vocab", type=click.Path(path_type=Path), required=True, help="Vocabulary .npy [V, 8, 3] (or GTRS).")
+@click.option("--out", required=True, help="Output label directory (a path or an fsspec URL).")
+@click.option("--workers", type=int, default=os.cpu_count() or 1, show_default=True,
+              help="Worker processes (0 = in this process).")
+@click.option("--backend", type=click.Choice(BACKENDS), default="local", show_default=True)
+@click.option("--resume", is_flag=True, help="Continue an interrupted run in --out.")
+@click.option("--overwrite", is_flag=True, help="Replace an existing --out.")
+@click.option("--k", "k", type=int, default=FilterConfig.k, show_default=True, help="Candidates per scene K.")
+@click.option("--max-dx-m", type=float, default=FilterConfig.max_dx_m, show_default=True)
+@click.option("--max-dy-m", type=float, default=FilterConfig.max_dy_m, show_default=True)
+@click.option("--max-dheading-deg", type=float, default=FilterConfig.max_dheading_deg, show_default=True)
+@click.option("--candidates", type=click.Path(path_type=Path), default=None,
+              help="An .npz of per-scene vocabulary rows (key = scene token): label those, bypassing the filter.")
+@click.option("--human-filter", is_flag=True, help="Apply NavSim's human-penalty filter (off by default).")
+@click.option("--shard-size", type=int, default=DEFAULT_LABEL_SHARD_SIZE, show_default=True, help="Scenes per shard.")
+@click.option("--row-group-scenes", type=int, default=DEFAULT_ROW_GROUP_SCENES, show_default=True,
+              help="Scenes per Parquet row group (the reader's shuffling unit).")
+def labels(
+    scenes: Path, vocab: Path, out: str, workers: int, backend: str, resume: bool, overwrite: bool, k: int,
+    max_dx_m: float, max_dy_m: float, max_dheading_deg: float, candidates: Path | None, human_filter: bool,
+    shard_size: int, row_group_scenes: int,
+) -> None:
+    """Filter the vocabulary per scene and score every candidate pairwise at 8 horizons into label shards."""
+    result = make_labels(
+        scenes, vocab, out, workers=workers, backend=backend, resume=resume, overwrite=overwrite,
+        filter_config=FilterConfig(max_dx_m=max_dx_m, max_dy_m=max_dy_m, max_dheading_deg=max_dheading_deg, k=k),
+        human_filter=human_filter, shard_size=shard_size, row_group_scenes=row_group_scenes, candidates=candidates,
+    )
+    rate = result.scenes_written / result.wall_s if result.wall_s > 0 else 0.0
+    click.echo(f"labels: wrote {result.scenes_written} scenes ({result.scenes_total} in total, {result.shards} "
+               f"shards, {rate:.2f} scenes/s) to {result.out}")

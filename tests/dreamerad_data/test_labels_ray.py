@@ -1,0 +1,49 @@
+"""``--backend ray``: the same per-scene function on Ray, the same shards, written to an fsspec filesystem."""
+
+from __future__ import annotations
+
+import json
+
+import fsspec
+import pytest
+
+from dreamerad_data.commands.scenes import synth
+from dreamerad_data.labels.filter import FilterConfig
+from dreamerad_data.labels.job import run_labels
+from dreamerad_data.labels.pipeline import LabelConfig
+from dreamerad_data.shards import read_manifest, sha256_file
+from dreamerad_data.vocab import KMeansConfig, build_vocabulary, training_futures
+
+ray = pytest.importorskip("ray")
+
+CONFIG = LabelConfig(filter=FilterConfig(k=6))
+
+
+@pytest.fixture(scope="module")
+def ray_session():
+    ray.init(num_cpus=2, object_store_memory=int(2e8), include_dashboard=False, log_to_driver=False)
+    yield
+    ray.shutdown()
+
+
+def test_ray_backend_writes_the_same_shards_to_memory_filesystem(ray_session, tmp_path):
+    synth(24, 5, "train", tmp_path / "train", shard_size=12, progress=False)
+    synth(6, 5, "train", tmp_path / "scenes", shard_size=3, progress=False)
+    vocabulary = build_vocabulary(training_futures(tmp_path / "train"), KMeansConfig(k=6, seed=0))
+    local = run_labels(tmp_path / "scenes", vocabulary, tmp_path / "local", config=CONFIG, workers=0, shard_size=2)
+    url = "memory://labels-test/out"
+    remote = run_labels(tmp_path / "scenes", vocabulary, url, config=CONFIG, backend="ray", workers=2, shard_size=2)
+    assert remote.scenes_total == local.scenes_total == 6
+    fs = fsspec.filesystem("memory")
+    manifest = json.loads(fs.cat_file("/labels-test/out/manifest.json"))
+    expected = read_manifest(tmp_path / "local")
+    assert manifest["complete"] and manifest["config"] == expected.config
+    assert [(s["file"], s["sha256"]) for s in manifest["shards"]] == [(s.file, s.sha256) for s in expected.shards]
+    for s in expected.shards:
+        assert fs.cat_file(f"/labels-test/out/{s.file}") == (tmp_path / "local" / s.file).read_bytes()
+        assert sha256_file(tmp_path / "local" / s.file) == s.sha256
+    # resume of a complete remote run labels nothing and keeps every shard
+    again = run_labels(tmp_path / "scenes", vocabulary, url, config=CONFIG, backend="ray", workers=2, shard_size=2,
+                       resume=True)
+    assert again.scenes_written == 0 and again.scenes_total == 6
+    fs.rm("/labels-test", recursive=True)
