@@ -3,7 +3,7 @@
 Per-scene rows keep a scene's labels in one row (resume and sharding never split a scene) and carry the scene
 columns once; every candidate column is a list of K entries in the same order, per-horizon columns a list of K
 lists of H values. NC and DDC (values 0, 0.5, 1) are float16, the binary metrics uint8, EP and the score float32.
-Field-by-field documentation: ``docs/labels.md``.
+Field-by-field documentation: ``datasets.md`` (label shards).
 """
 
 from __future__ import annotations
