@@ -295,7 +295,15 @@ def format_report(report: GoldenReport, worst: int = 10) -> str:
 @click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--workers", type=int, default=1, show_default=True, help="Processes over records.")
 def golden_command(file: Path, workers: int) -> None:
-    """Check eval.pdm against a NavSim golden-vector file; exit 1 unless every proposal agrees."""
+    """Check eval.pdm against a NavSim golden-vector file; exit 1 unless every proposal (scene) agrees."""
+    from eval.pdm.closed.golden_check import file_is_closed_golden, format_closed_report, run_closed_golden
+
+    if file_is_closed_golden(file):  # PDM-Closed records (``kind == "pdm_closed"``)
+        closed = run_closed_golden(file, workers=workers)
+        click.echo(format_closed_report(closed))
+        if not all(r.agrees for r in closed):
+            raise click.exceptions.Exit(1)
+        return
     report = run_golden(file, workers=workers, progress=workers == 1 and sys.stderr.isatty())
     click.echo(format_report(report))
     if report.agreed < report.total:

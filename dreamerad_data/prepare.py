@@ -1,0 +1,115 @@
+"""Scene preparation as NavSim's metric caching does it: the PDM-Closed reference and the stored map parts.
+
+``prepare_reference(scene)`` runs ``eval.pdm.closed.plan`` and returns the scene with
+
+* ``reference`` = PDM-Closed's 51-state trajectory (0 ... 5 s at 0.1 s; only x, y, heading non-zero, as
+  ``MetricCache.trajectory``) and ``reference_kind = "pdm_closed"``;
+* ``map`` = the drivable map within the radius in ``PDMDrivableMap`` order (``MetricCache.drivable_area_map``),
+  followed by the scene's polygons of non-drivable layers (roadblock connectors, crosswalks, ...);
+* ``route`` = the corrected route roadblocks, their lanes (``MetricCache.route_lane_ids``) and the Dijkstra
+  centreline (``MetricCache.centerline``).
+
+The lane graph, agents, lights and the human past / future are kept.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dreamerad_data.scene import Scene
+from dreamerad_data.scene_shards import open_scene_shards, read_scenes, scene_writer
+from dreamerad_data.shards import prepare_output_directory
+from eval.pdm.closed import DEFAULT_CLOSED_CONFIG, ClosedConfig, ClosedPlan, plan
+from eval.pdm.inputs import DRIVABLE_MAP_LAYERS, MapPolygons, Polygons, Route, SceneInputs
+
+#: Rows per output shard unless told otherwise.
+DEFAULT_SHARD_SIZE = 500
+
+
+def _merged_map(original: MapPolygons, drivable: MapPolygons) -> MapPolygons:
+    """The drivable map followed by the original's non-drivable-layer polygons (order kept)."""
+    keep = np.flatnonzero(~np.isin(original.layers, DRIVABLE_MAP_LAYERS))
+    rest = original.subset(keep)
+    polygons = Polygons(
+        vertices=np.concatenate([drivable.polygons.vertices, rest.polygons.vertices]),
+        ring_offsets=np.concatenate(
+            [drivable.polygons.ring_offsets, rest.polygons.ring_offsets[1:] + drivable.polygons.ring_offsets[-1]]
+        ).astype(np.int64),
+        polygon_offsets=np.concatenate(
+            [drivable.polygons.polygon_offsets,
+             rest.polygons.polygon_offsets[1:] + drivable.polygons.polygon_offsets[-1]]
+        ).astype(np.int64),
+    )
+    return MapPolygons(
+        np.concatenate([drivable.tokens, rest.tokens]).astype(str),
+        np.concatenate([drivable.layers, rest.layers]).astype(str),
+        polygons,
+    )
+
+
+def prepared_inputs(inputs: SceneInputs, closed: ClosedPlan) -> SceneInputs:
+    """``inputs`` with PDM-Closed's reference, drivable map and route (see the module docstring)."""
+    return dataclasses.replace(
+        inputs,
+        reference=closed.trajectory,
+        reference_kind="pdm_closed",
+        map=_merged_map(inputs.map, closed.drivable_map),
+        route=Route(closed.route_roadblock_ids, closed.route_lane_ids, closed.centerline),
+    )
+
+
+def prepare_reference(scene: Scene, config: ClosedConfig = DEFAULT_CLOSED_CONFIG) -> Scene:
+    """The scene with the PDM-Closed reference (``reference_kind = "pdm_closed"``) and metric-cache map parts.
+
+    Raises ``InputError`` (naming the token) when PDM-Closed cannot run: no lane graph, unknown route roadblocks,
+    no on-route lane near the ego.
+    """
+    closed = plan(scene.inputs, config)
+    prepared = dataclasses.replace(scene, inputs=prepared_inputs(scene.inputs, closed))
+    prepared.validate()
+    return prepared
+
+
+def prepare_all(scenes: Iterable[Scene], config: ClosedConfig = DEFAULT_CLOSED_CONFIG) -> Iterator[Scene]:
+    """``prepare_reference`` over many scenes, lazily."""
+    for scene in scenes:
+        yield prepare_reference(scene, config)
+
+
+@dataclass(frozen=True)
+class PrepareResult:
+    """Outcome of ``prepare_directory``: output directory, scenes written, shard count."""
+
+    out: Path
+    scenes: int
+    shards: int
+
+
+def prepare_directory(
+    scenes: str | Path,
+    out: str | Path,
+    shard_size: int = DEFAULT_SHARD_SIZE,
+    overwrite: bool = False,
+    progress: bool = False,
+) -> PrepareResult:
+    """Prepare every scene of the shard directory ``scenes`` into a new shard directory ``out``."""
+    from tqdm import tqdm
+
+    source = Path(scenes)
+    total = open_scene_shards(source).total_rows
+    directory = prepare_output_directory(out, resume=False, overwrite=overwrite)
+    config = {"prepared_from": source.name, "reference_kind": "pdm_closed",
+              "closed_config": dataclasses.asdict(DEFAULT_CLOSED_CONFIG)}
+    count = 0
+    with scene_writer(directory, config, shard_size) as writer:
+        bar = tqdm(read_scenes(source), total=total, desc="prepare", unit="scene", disable=not progress,
+                   mininterval=0.5)
+        for scene in bar:
+            writer.write(prepare_reference(scene))
+            count += 1
+    return PrepareResult(directory, count, len(writer.manifest.shards))

@@ -1,0 +1,235 @@
+"""PDM-Closed's proposals: IDM unrolled along each path with the leader taken from the planner's observation.
+
+Sources: ``pdm_planner/proposal/pdm_generator.py`` (``PDMGenerator``), ``proposal/batch_idm_policy.py``
+(``BatchIDMPolicy``; here ``eval.pdm.idm``), ``proposal/pdm_proposal.py`` (proposal order lateral x longitudinal).
+Shape letters: ``P`` proposals (= paths x policies), ``T`` steps incl. t = 0 (51 for the 5 s trajectory).
+NavSim's quirks are kept: the leader is searched at even steps only (step 1 copies the zero row of step 0); within a
+path and step the 5 policies share one leader buffer, so a field a proposal does not write keeps the previous
+proposal's value; the corridor is built once per path.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from eval.pdm.closed.config import ClosedConfig
+from eval.pdm.closed.observation import Observation
+from eval.pdm.closed.path import (
+    Path,
+    PathStack,
+    interpolate_many,
+    interpolate_poses,
+    project,
+    stack_paths,
+    substring,
+)
+from eval.pdm.frames import normalize_angle
+from eval.pdm.geometry import ego_coords, polygons_from_corners
+from eval.pdm.idm import idm_step
+from eval.pdm.inputs import STATE_SIZE, FloatArray, IntArray, VehicleParameters
+
+#: Leader array columns (NavSim ``LeadingAgentIndex``): progress [m], velocity [m/s], rear length [m].
+LEAD_PROGRESS, LEAD_VELOCITY, LEAD_LENGTH_REAR = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class Unrolled:
+    """IDM unrolling of ``P`` proposals: ``poses: [P, T, 3]`` path poses, ``idm: [P, T, 2]`` (progress [m],
+    velocity [m/s]), ``lead: [P, T, 3]`` leader arrays; ``lateral_idx, longitudinal_idx: [P]``; ``targets_mps: [K]``;
+    rows beyond the proposal horizon stay 0 until ``extend_chosen`` fills them for one proposal."""
+
+    poses: FloatArray
+    idm: FloatArray
+    lead: FloatArray
+    lateral_idx: IntArray
+    longitudinal_idx: IntArray
+    targets_mps: FloatArray
+
+
+@dataclass(frozen=True)
+class _Context:
+    """Per-scene pieces the leader search reads (paths, corridors, observation, vehicle)."""
+
+    paths: tuple[Path, ...]
+    corridors: tuple[object, ...]
+    table: CorridorTable
+    stack: PathStack
+    observation: Observation
+    vehicle: VehicleParameters
+    config: ClosedConfig
+
+
+def proposal_indices(num_paths: int, num_policies: int) -> tuple[IntArray, IntArray]:
+    """``PDMProposalManager`` order: proposal ``l * K + k`` -> (lateral idx [P], longitudinal idx [P])."""
+    lateral = np.repeat(np.arange(num_paths), num_policies)
+    longitudinal = np.tile(np.arange(num_policies), num_paths)
+    return lateral.astype(np.int64), longitudinal.astype(np.int64)
+
+
+def driving_corridor(path: Path, start_m: float, max_target_mps: float, vehicle: VehicleParameters,
+                     config: ClosedConfig) -> object:
+    """``_get_driving_corridor``: the path from ``start_m`` over max target speed x 5 s, buffered by half the ego
+    width with square caps."""
+    end_m = start_m + abs(max_target_mps) * config.trajectory_num_poses * config.interval_s
+    return shapely.buffer(substring(path, start_m, end_m), vehicle.width_m / 2, cap_style="square")
+
+
+@dataclass(frozen=True)
+class CorridorTable:
+    """Objects in the paths' corridors per occupancy map, found once per scene: ``cols[m]`` observation columns in
+    any corridor of map ``m`` (collided ones removed, ascending) and ``progress[m]: [L, len(cols[m])]`` their
+    centroids' arc length along each path [m], NaN where the object is not in that path's corridor."""
+
+    cols: tuple[IntArray, ...]
+    progress: tuple[FloatArray, ...]
+
+
+def corridor_table(paths: tuple[Path, ...], corridors: tuple[object, ...], observation: Observation,
+                   node_capacity: int) -> CorridorTable:
+    """One STRtree over every occupancy map's polygons, queried with the corridors; centroids projected per path."""
+    obs = observation
+    num_maps, num_cols = obs.polygons.shape
+    num_l = len(paths)
+    if num_cols == 0:
+        return CorridorTable(tuple(np.zeros(0, dtype=np.int64) for _ in range(num_maps)),
+                             tuple(np.zeros((num_l, 0)) for _ in range(num_maps)))
+    flat = obs.polygons.reshape(-1)
+    tree = shapely.STRtree(flat, node_capacity=node_capacity)
+    pairs = np.asarray(tree.query(np.asarray(corridors, dtype=object), predicate="intersects"), dtype=np.int64)
+    pairs = pairs[:, ~obs.collided[pairs[1] % num_cols]]
+    union = np.unique(pairs[1])  # flat indices, map-major then column
+    progress = np.full((num_l, union.size), np.nan)
+    centroids = shapely.get_coordinates(shapely.centroid(flat[union])) if union.size else np.zeros((0, 2))
+    for lateral, path in enumerate(paths):
+        mine = np.isin(union, pairs[1, pairs[0] == lateral])
+        if mine.any():
+            progress[lateral, mine] = project(path, centroids[mine])
+    bounds = np.searchsorted(union // num_cols, np.arange(num_maps + 1))
+    return CorridorTable(
+        tuple(union[bounds[m] : bounds[m + 1]] % num_cols for m in range(num_maps)),
+        tuple(progress[:, bounds[m] : bounds[m + 1]] for m in range(num_maps)),
+    )
+
+
+def _navsim_first(ctx: _Context, lateral: int, m: int, tied_cols: IntArray) -> int:
+    """Among equally near objects, the one NavSim meets first: order of the STRtree of map ``m`` alone."""
+    tree = shapely.STRtree(ctx.observation.polygons[m], node_capacity=ctx.config.strtree_node_capacity)
+    order = np.asarray(tree.query(ctx.corridors[lateral], predicate="intersects"), dtype=np.int64).tolist()
+    return min(tied_cols.tolist(), key=order.index)
+
+
+def _update_leaders(ctx: _Context, u: Unrolled, rows: IntArray, time_idx: int) -> None:
+    """``_update_leading_agents`` at step ``time_idx`` for proposals ``rows`` (in place); rows sharing a path
+    share one leader buffer, visited in proposal order."""
+    if time_idx % ctx.config.leading_agent_update_rate != 0:
+        u.lead[rows, time_idx] = u.lead[rows, time_idx - 1]
+        return
+    obs = ctx.observation
+    m = obs.map_index(time_idx)
+    cols = ctx.table.cols[m]
+    lateral = u.lateral_idx[rows]
+    current = u.idm[rows, time_idx - 1, 0]
+    num = rows.size
+    has_ahead = np.zeros(num, dtype=bool)
+    nearest_dist = np.zeros(num)
+    nearest_col = np.full(num, -1, dtype=np.int64)
+    if cols.size:
+        # Objects in the row's corridor whose centroid projects ahead of it; the nearest by polygon distance.
+        with np.errstate(invalid="ignore"):
+            ahead = ctx.table.progress[m][lateral] > current[:, None]  # NaN (other corridor) -> False
+    if cols.size and ahead.any():
+        states = np.zeros((num, STATE_SIZE))
+        states[:, :3] = u.poses[rows, time_idx - 1]
+        ego_polys = polygons_from_corners(ego_coords(states, ctx.vehicle))
+        distances = shapely.distance(ego_polys[:, None], obs.polygons[m][cols][None, :])
+        masked = np.where(ahead, distances, np.inf)
+        j = np.argmin(masked, axis=1)
+        has_ahead = ahead.any(axis=1)
+        nearest_dist = masked[np.arange(num), j]
+        nearest_col = cols[j]
+        for k in np.flatnonzero(has_ahead & ((masked == nearest_dist[:, None]).sum(axis=1) > 1)):
+            nearest_col[k] = _navsim_first(ctx, int(lateral[k]), m, cols[masked[k] == nearest_dist[k]])
+    is_object = has_ahead & (nearest_col < obs.agent_rows.shape[0])
+    col = np.where(is_object, nearest_col, 0)
+    velocity = np.zeros(num)
+    if is_object.any():
+        rel = normalize_angle(obs.headings[col] - u.poses[rows, time_idx - 1, 2])
+        velocity = np.where(obs.is_agent_class[col], np.cos(rel) * obs.speed_mps[col], 0.0)
+    # One buffer per path and step, written proposal by proposal (fields not written carry over).
+    half_length = ctx.vehicle.length_m / 2
+    lengths = [p.length_m for p in ctx.paths]
+    reached = (current + nearest_dist).tolist()
+    buffers = []
+    previous_lateral = -1
+    progress_b = velocity_b = rear_b = 0.0
+    for lat, ahead_k, object_k, reached_k, velocity_k in zip(lateral.tolist(), has_ahead.tolist(),
+                                                             is_object.tolist(), reached, velocity.tolist()):
+        if lat != previous_lateral:
+            progress_b = velocity_b = rear_b = 0.0
+            previous_lateral = lat
+        if ahead_k:
+            progress_b = reached_k
+            if object_k:
+                velocity_b = velocity_k
+        else:
+            progress_b, rear_b = lengths[lat], half_length
+        buffers.append((progress_b, velocity_b, rear_b))
+    u.lead[rows, time_idx] = buffers
+
+
+def _step(ctx: _Context, u: Unrolled, rows: IntArray, time_idx: int) -> None:
+    """Leader, IDM and pose update of proposals ``rows`` at ``time_idx`` (all paths at once)."""
+    _update_leaders(ctx, u, rows, time_idx)
+    lead = u.lead[rows, time_idx]
+    prev = u.idm[rows, time_idx - 1]
+    x, v = idm_step(
+        prev[:, 0], prev[:, 1], lead[:, LEAD_PROGRESS], lead[:, LEAD_VELOCITY], lead[:, LEAD_LENGTH_REAR],
+        u.targets_mps[u.longitudinal_idx[rows]], ctx.config.interval_s, ctx.config.idm,
+    )
+    u.idm[rows, time_idx, 0], u.idm[rows, time_idx, 1] = x, v
+    u.poses[rows, time_idx] = interpolate_many(ctx.stack, u.lateral_idx[rows], x, ctx.config.path_min_distance_m)
+
+
+def generate_proposals(
+    paths: tuple[Path, ...],
+    initial_state: FloatArray,
+    targets_mps: FloatArray,
+    observation: Observation,
+    vehicle: VehicleParameters,
+    config: ClosedConfig,
+) -> tuple[Unrolled, _Context]:
+    """``PDMGenerator.generate_proposals``: every policy on every path over the proposal horizon.
+
+    ``initial_state: [11]`` rear axle; ``targets_mps: [K]``. Returns the unrolled arrays (``T`` = trajectory
+    steps + 1, filled up to the proposal horizon) and the context ``extend_chosen`` continues with.
+    """
+    num_k = targets_mps.shape[0]
+    lateral, longitudinal = proposal_indices(len(paths), num_k)
+    num_p, num_t = lateral.shape[0], config.trajectory_num_poses + 1
+    u = Unrolled(np.zeros((num_p, num_t, 3)), np.zeros((num_p, num_t, 2)), np.zeros((num_p, num_t, 3)),
+                 lateral, longitudinal, np.asarray(targets_mps, dtype=np.float64))
+    corridors = []
+    max_target = float(np.max(targets_mps))
+    for l_idx, path in enumerate(paths):
+        rows = np.flatnonzero(lateral == l_idx)
+        progress0 = float(project(path, initial_state[None, :2])[0])
+        u.idm[rows, 0, 0] = progress0
+        u.idm[rows, 0, 1] = initial_state[3]
+        u.poses[rows, 0] = interpolate_poses(path, np.array([progress0]), config.path_min_distance_m)[0]
+        corridors.append(driving_corridor(path, progress0, max_target, vehicle, config))
+    table = corridor_table(tuple(paths), tuple(corridors), observation, config.strtree_node_capacity)
+    ctx = _Context(tuple(paths), tuple(corridors), table, stack_paths(tuple(paths)), observation, vehicle, config)
+    rows = np.arange(num_p)
+    for time_idx in range(1, config.proposal_num_poses + 1):
+        _step(ctx, u, rows, time_idx)
+    return u, ctx
+
+
+def extend_chosen(u: Unrolled, ctx: _Context, chosen: int) -> None:
+    """``PDMGenerator.generate_trajectory``: unroll proposal ``chosen`` alone to the trajectory horizon (in place)."""
+    rows = np.array([chosen], dtype=np.int64)
+    for time_idx in range(ctx.config.proposal_num_poses + 1, ctx.config.trajectory_num_poses + 1):
+        _step(ctx, u, rows, time_idx)

@@ -1,0 +1,70 @@
+"""PDM-Closed's forecast (NavSim ``PDMObjectManager`` / ``PDMObservation``) on hand-built objects.
+
+``add_object``: dxy = |v| (cos psi, sin psi) with psi the box heading, flipped by pi when the velocity points
+backwards (|heading - atan2(vy, vx)| >= pi / 2); static objects do not move. Occupancy maps at t = 0, 0.2, ... 5 s;
+0.1 s step i reads map floor(i / 2). Objects beyond 100 m (centre distance) are dropped.
+"""
+
+import dataclasses
+
+import numpy as np
+
+from eval.pdm.closed.config import ClosedConfig
+from eval.pdm.closed.observation import build_observation, forecast_velocity
+from eval.pdm.inputs import AgentTracks, str_array
+from eval.pdm.testing import random_scene_inputs
+
+
+def test_forecast_moves_along_the_box_heading_with_the_speed():
+    # heading 0, v = (3, 4): |v| = 5, angle 0.927 < pi/2 -> dxy = (5, 0), not (3, 4).
+    dxy = forecast_velocity(np.array([0.0]), np.array([[3.0, 4.0]]))
+    np.testing.assert_allclose(dxy, [[5.0, 0.0]], atol=1e-12)
+
+
+def test_forecast_flips_for_backward_velocity():
+    # heading pi/2, v = (0, -2): reversing -> psi = -pi/2 -> dxy = (0, -2).
+    dxy = forecast_velocity(np.array([np.pi / 2]), np.array([[0.0, -2.0]]))
+    np.testing.assert_allclose(dxy, [[0.0, -2.0]], atol=1e-12)
+
+
+def _scene_with(objects):
+    inputs = random_scene_inputs(np.random.default_rng(0))
+    t = inputs.agents.time_us
+    states = np.zeros((len(objects), t.shape[0], 8))
+    for a, (_, x, y, h, vx, vy) in enumerate(objects):
+        states[a, :, :5] = [x, y, h, vx, vy]
+        states[a, :, 5:] = [4.0, 2.0, 1.5]
+    agents = AgentTracks(str_array(f"obj{a}" for a in range(len(objects))), str_array(o[0] for o in objects), t,
+                         states, np.ones((len(objects), t.shape[0]), dtype=bool))
+    return dataclasses.replace(inputs, agents=agents)
+
+
+def test_observation_orders_static_then_vehicles_nearest_first_and_drops_far_objects():
+    scene = _scene_with([])
+    ego = scene.initial_state
+    heading = ego[2]
+    c = np.array([np.cos(heading), np.sin(heading)])
+    center = ego[:2] + 1.461 * c
+    objects = [
+        ("VEHICLE", *(center + 40 * c), heading, *(5 * c)),
+        ("VEHICLE", *(center + 20 * c), heading, 0.0, 0.0),
+        ("TRAFFIC_CONE", *(center + 30 * c), 0.0, 0.0, 0.0),
+        ("VEHICLE", *(center + 150 * c), heading, 0.0, 0.0),  # beyond 100 m
+    ]
+    obs = build_observation(_scene_with(objects), np.zeros(0, dtype="<U1"), np.zeros(0, dtype=object), ClosedConfig())
+    assert obs.tokens.tolist() == ["obj2", "obj1", "obj0"]
+    assert obs.map_index(3) == 1 and obs.map_index(50) == 25 and obs.polygons.shape == (26, 3)
+    # obj0 moves 5 m/s along its heading: map 1 (t = 0.2 s) shifts its box by 1 m.
+    shift = np.asarray(obs.polygons[1, 2].centroid.coords[0]) - np.asarray(obs.polygons[0, 2].centroid.coords[0])
+    np.testing.assert_allclose(shift, 1.0 * c, atol=1e-9)
+    # The cone is static.
+    assert obs.polygons[25, 0].equals(obs.polygons[0, 0])
+    assert not obs.collided.any()
+
+
+def test_object_overlapping_the_ego_is_collided():
+    scene = _scene_with([])
+    ego = scene.initial_state
+    objects = [("VEHICLE", ego[0], ego[1], ego[2], 0.0, 0.0)]
+    obs = build_observation(_scene_with(objects), np.zeros(0, dtype="<U1"), np.zeros(0, dtype=object), ClosedConfig())
+    assert obs.collided_tokens.tolist() == ["obj0"]
