@@ -1,0 +1,146 @@
+"""Submission checks before scoring: every problem listed with its token.
+
+The submission is read leniently (``raw.read_raw``: poses as stored, any shape, NaN kept; pickles still go through
+the allow-list unpickler, so nothing in them runs) and compared with the scene set: missing and extra tokens, wrong
+shapes, non-finite values, implausible jumps between consecutive poses, and a sampling other than NavSim's
+8 poses at 0.5 s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from eval.leaderboard.raw import RawPrediction, RawSubmission, read_raw
+from eval.pdm.inputs import NUM_TRAJECTORY_POSES, TRAJECTORY_INTERVAL_S
+
+__all__ = ["CheckConfig", "CheckReport", "Problem", "RawPrediction", "RawSubmission", "check_submission", "read_raw",
+           "scorable_poses", "trajectory_problems"]
+
+#: Problem kinds, in the order a report lists them.
+PROBLEM_KINDS: tuple[str, ...] = ("missing", "extra", "duplicate", "shape", "non_finite", "sampling", "jump")
+#: Kinds that make a token unscorable (it is failed under ``allow_missing``); ``extra`` tokens are ignored.
+UNSCORABLE_KINDS: frozenset[str] = frozenset({"missing", "duplicate", "shape", "non_finite", "sampling", "jump"})
+
+
+@dataclass(frozen=True)
+class CheckConfig:
+    """Plausibility limits of a trajectory (ego frame, 0.5 s steps)."""
+
+    #: Largest distance between consecutive poses (and from the origin to the first): 50 m/s for 0.5 s.
+    max_step_m: float = 25.0
+    #: Largest heading change between consecutive poses [rad] (about 3.1 rad/s).
+    max_heading_step_rad: float = 1.57
+    #: NavSim's proposal sampling (``TrajectorySampling(num_poses=8, interval_length=0.5)``).
+    num_poses: int = NUM_TRAJECTORY_POSES
+    interval_s: float = TRAJECTORY_INTERVAL_S
+
+
+DEFAULT_CHECK = CheckConfig()
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One problem: ``kind`` (PROBLEM_KINDS), the ``token`` (None for the whole file), ``stage`` and a sentence."""
+
+    kind: str
+    token: str | None
+    stage: int
+    detail: str
+
+    def line(self) -> str:
+        """``kind  token (stage s): detail``, the form the CLI prints."""
+        return f"{self.kind:<10} {self.token or '-'} (stage {self.stage}): {self.detail}"
+
+
+@dataclass(frozen=True)
+class CheckReport:
+    """Problems found; ``ok`` when there are none."""
+
+    problems: tuple[Problem, ...]
+    tokens_checked: int
+
+    @property
+    def ok(self) -> bool:
+        """No problem at all."""
+        return not self.problems
+
+    def unscorable(self, stage: int) -> frozenset[str]:
+        """Tokens of ``stage`` that cannot be scored (missing or with a bad trajectory)."""
+        return frozenset(p.token for p in self.problems if p.stage == stage and p.kind in UNSCORABLE_KINDS and p.token)
+
+    def count(self, kind: str) -> int:
+        """Number of problems of ``kind``."""
+        return sum(p.kind == kind for p in self.problems)
+
+
+def trajectory_problems(token: str, stage: int, raw: RawPrediction, config: CheckConfig = DEFAULT_CHECK) -> list[Problem]:
+    """Problems of one stored trajectory: shape, non-finite values, sampling, implausible jumps."""
+    poses = raw.poses
+    out: list[Problem] = []
+    if raw.num_poses is not None and raw.interval_s is not None and (
+        raw.num_poses != config.num_poses or not np.isclose(raw.interval_s, config.interval_s)
+    ):
+        out.append(Problem("sampling", token, stage, f"declared {raw.num_poses} poses at {raw.interval_s} s, "
+                           f"expected {config.num_poses} at {config.interval_s} s"))
+    if poses.ndim != 2 or poses.shape[-1] != 3 or poses.shape[0] != config.num_poses:
+        detail = f"poses have shape {poses.shape}, expected ({config.num_poses}, 3)"
+        if poses.ndim == 2 and poses.shape[-1] == 3 and poses.shape[0] > 0:
+            detail += f" (a {poses.shape[0]}-pose trajectory: wrong sampling?)"
+        out.append(Problem("shape", token, stage, detail))
+        return out
+    bad = ~np.isfinite(poses)
+    if bad.any():
+        steps = sorted({int(i) for i in np.nonzero(bad.any(axis=1))[0]})
+        out.append(Problem("non_finite", token, stage, f"NaN/inf at pose(s) {', '.join(str(s + 1) for s in steps)}"))
+        return out
+    xy = np.vstack([np.zeros((1, 2)), poses[:, :2]])
+    step_m = np.hypot(*np.diff(xy, axis=0).T)
+    heading = np.concatenate([[0.0], poses[:, 2]])
+    turn = np.abs((np.diff(heading) + np.pi) % (2 * np.pi) - np.pi)
+    for i in np.nonzero(step_m > config.max_step_m)[0]:
+        out.append(Problem("jump", token, stage, f"pose {i + 1} is {step_m[i]:.1f} m from the one before "
+                           f"(limit {config.max_step_m} m per {config.interval_s} s)"))
+    for i in np.nonzero(turn > config.max_heading_step_rad)[0]:
+        out.append(Problem("jump", token, stage, f"heading turns {turn[i]:.2f} rad at pose {i + 1} "
+                           f"(limit {config.max_heading_step_rad} rad per {config.interval_s} s)"))
+    return out
+
+
+def check_submission(
+    raw: RawSubmission, expected: Mapping[int, frozenset[str]], config: CheckConfig = DEFAULT_CHECK
+) -> CheckReport:
+    """Compare ``raw`` with the ``expected`` tokens per stage (stage -> tokens the scene set wants scored)."""
+    problems: list[Problem] = []
+    checked = 0
+    for stage in sorted(set(expected) | set(raw.entries)):
+        wanted = expected.get(stage, frozenset())
+        entries = raw.entries.get(stage, ())
+        seen: set[str] = set()
+        for token, prediction in entries:
+            checked += 1
+            if token in seen:
+                problems.append(Problem("duplicate", token, stage, "token listed more than once"))
+                continue
+            seen.add(token)
+            if token not in wanted:
+                problems.append(Problem("extra", token, stage, "not in the scene set (ignored)"))
+                continue
+            problems.extend(trajectory_problems(token, stage, prediction, config))
+        for token in sorted(wanted - seen):
+            problems.append(Problem("missing", token, stage, "no trajectory for this scene"))
+    order = {k: i for i, k in enumerate(PROBLEM_KINDS)}
+    problems.sort(key=lambda p: (order[p.kind], p.stage, p.token or ""))
+    return CheckReport(tuple(problems), checked)
+
+
+def scorable_poses(raw: RawSubmission, report: CheckReport, stage: int) -> dict[str, np.ndarray]:
+    """token -> [8, 3] float64 poses of ``stage`` for every token without an unscorable problem (first entry)."""
+    bad = report.unscorable(stage)
+    out: dict[str, np.ndarray] = {}
+    for token, prediction in raw.entries.get(stage, ()):
+        if token not in bad and token not in out:
+            out[token] = np.array(prediction.poses, dtype=np.float64)
+    return out
