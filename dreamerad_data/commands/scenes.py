@@ -16,7 +16,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dreamerad_data.scene import SPLITS, Scene
-from dreamerad_data.scene_shards import find_scene, iter_scene_tables, open_scene_shards, scene_writer
+from dreamerad_data.scene_shards import find_scene, iter_scene_tables, open_scene_shards, read_scenes, scene_writer
 from dreamerad_data.shards import prepare_output_directory
 from eval.pdm.inputs import AgentIndex, StateIndex
 
@@ -43,15 +43,26 @@ def synth(
     resume: bool = False,
     overwrite: bool = False,
     progress: bool = True,
+    two_stage: int = 0,
 ) -> SynthResult:
-    """Generate ``n`` synthetic scenes (scene i from SeedSequence([seed, i])) into Parquet shards under ``out``."""
-    from dreamerad_data.synthetic import SynthConfig, generate_scene
+    """Generate ``n`` synthetic scene rows into Parquet shards under ``out``.
+
+    Rows come in fixed groups per world index i (drawn from SeedSequence([seed, i])): for the test split
+    [previous frame, frame], else [frame]; with ``two_stage`` = k, k stage-2 rows follow each frame
+    (``synthetic.generate_group``). Row r is row ``r % g`` of group ``r // g`` (g = group size), so any prefix of
+    rows is deterministic and ``resume`` restarts inside a group by regenerating it and skipping the rows already
+    written; the last group is cut short when ``n`` is not a multiple of g.
+    """
+    from dreamerad_data.synthetic import SynthConfig, generate_group, group_size
 
     if n < 1:
         raise ValueError(f"--n must be >= 1, got {n}")
     if split not in SPLITS:
         raise ValueError(f"--split must be one of {', '.join(SPLITS)}, got {split!r}")
+    if two_stage < 0:
+        raise ValueError(f"--two-stage must be >= 0, got {two_stage}")
     config = SynthConfig()
+    size = group_size(split, two_stage)
     directory = prepare_output_directory(out, resume=resume, overwrite=overwrite)
     manifest_config = {
         "generator": "dreamerad_data.synthetic",
@@ -61,47 +72,118 @@ def synth(
         "shard_size": shard_size,
         "synth_config": dataclasses.asdict(config),
     }
+    if two_stage:
+        manifest_config["two_stage"] = two_stage
     with scene_writer(directory, manifest_config, shard_size, resume=resume) as writer:
         start = writer.rows_done
         bar = tqdm(total=n, initial=start, desc="scenes synth", unit="scene", disable=not progress, mininterval=0.5)
-        for index in range(start, n):
-            scene = generate_scene(seed, index, split, config)
-            scene.validate()
-            writer.write(scene)
-            bar.update(1)
+        row = start
+        while row < n:
+            group = generate_group(seed, row // size, split, config, two_stage)
+            for scene in group[row % size : row % size + n - row]:
+                scene.validate()
+                writer.write(scene)
+                bar.update(1)
+                row += 1
         bar.close()
     return SynthResult(directory, writer.rows_done, n - start, len(writer.manifest.shards))
 
 
+#: Human sub-scores ``info`` reports (NavSim PDMResults names).
+HUMAN_METRICS: tuple[str, ...] = (
+    "no_at_fault_collisions",
+    "drivable_area_compliance",
+    "driving_direction_compliance",
+    "traffic_light_compliance",
+    "time_to_collision_within_bound",
+    "lane_keeping",
+    "history_comfort",
+)
+
+
 @dataclass(frozen=True)
 class SceneInfo:
-    """Counts of a scene directory: per split, per scene kind, per agent type (agents present at t = 0)."""
+    """Counts of a scene directory: per split, per scene kind, per agent type (agents present at t = 0), per
+    traffic-light status (connector x frame), per stage, and rows with a previous frame; ``human_pass_rate`` the
+    share of scored scenes whose human future scores 1 on each sub-score (empty unless asked for) over
+    ``human_scored`` scenes."""
 
     scenes: int
     shards: int
     per_split: dict[str, int]
     per_kind: dict[str, int]
     per_agent_type: dict[str, int]
+    per_light_status: dict[str, int] = dataclasses.field(default_factory=dict)
+    per_stage: dict[str, int] = dataclasses.field(default_factory=dict)
+    with_previous: int = 0
+    human_scored: int = 0
+    human_pass_rate: dict[str, float] = dataclasses.field(default_factory=dict)
+    human_any_zero_rate: float = 0.0
 
 
-def info(scenes: str | Path) -> SceneInfo:
-    """Summarise a verified scene shard directory (reads only the columns it counts)."""
+def info(scenes: str | Path, score_human: int = 0) -> SceneInfo:
+    """Summarise a verified scene shard directory (reads only the columns it counts); with ``score_human`` = N,
+    also score the human future of the first N scenes with ``eval.pdm`` (about 30 ms a scene)."""
+    from eval.pdm.inputs import TrafficLightStatus
+
     manifest = open_scene_shards(scenes)
     split_counts: collections.Counter[str] = collections.Counter()
     kind_counts: collections.Counter[str] = collections.Counter()
     type_counts: collections.Counter[str] = collections.Counter()
-    for table in iter_scene_tables(scenes, columns=["split", "kind", "agent_types"]):
+    light_counts: collections.Counter[str] = collections.Counter()
+    stage_counts: collections.Counter[str] = collections.Counter()
+    with_previous = 0
+    columns = ["split", "kind", "agent_types", "traffic_light_status", "stage", "previous_token"]
+    for table in iter_scene_tables(scenes, columns=columns):
         split_counts.update(table.column("split").to_pylist())
         kind_counts.update(table.column("kind").to_pylist())
         for types in table.column("agent_types").to_pylist():
             type_counts.update(types)
+        for status in table.column("traffic_light_status").to_pylist():
+            codes = np.asarray(status, dtype=object).ravel().tolist() if status is not None else []
+            flat = np.concatenate([np.ravel(np.asarray(c)) for c in codes]) if codes else np.zeros(0)
+            light_counts.update(TrafficLightStatus(int(c)).name for c in flat)
+        stage_counts.update("-" if v is None else str(v) for v in table.column("stage").to_pylist())
+        with_previous += sum(v is not None for v in table.column("previous_token").to_pylist())
+    scored, rates, any_zero = 0, {}, 0.0
+    if score_human > 0:
+        scored, rates, any_zero = _human_rates(scenes, score_human)
     return SceneInfo(
         scenes=manifest.total_rows,
         shards=len(manifest.shards),
         per_split=dict(sorted(split_counts.items())),
         per_kind=dict(sorted(kind_counts.items())),
         per_agent_type=dict(sorted(type_counts.items())),
+        per_light_status=dict(sorted(light_counts.items())),
+        per_stage=dict(sorted(stage_counts.items())),
+        with_previous=with_previous,
+        human_scored=scored,
+        human_pass_rate=rates,
+        human_any_zero_rate=any_zero,
     )
+
+
+def _human_rates(scenes: str | Path, limit: int) -> tuple[int, dict[str, float], float]:
+    """Score the human future of the first ``limit`` scenes alone (as NavSim's human filter does: no history)."""
+    from eval.pdm.metrics import ScorerConfig, prepare_scene, score_states
+    from eval.pdm.simulate import simulate
+
+    config = ScorerConfig()
+    passed: collections.Counter[str] = collections.Counter()
+    count, any_zero = 0, 0
+    for scene in read_scenes(scenes):
+        if count >= limit:
+            break
+        inp = scene.inputs
+        prepared = prepare_scene(inp, config, with_history=False)
+        states = simulate(inp.initial_state, inp.time_us, inp.human_future[None], 0.5, inp.vehicle)
+        result = score_states(prepared, states, config)
+        values = {name: float(getattr(result, name)[0, -1]) for name in HUMAN_METRICS}
+        passed.update(name for name, v in values.items() if v == 1.0)
+        any_zero += any(v == 0.0 for v in values.values())
+        count += 1
+    rates = {name: passed[name] / count for name in HUMAN_METRICS} if count else {}
+    return count, rates, (any_zero / count if count else 0.0)
 
 
 def describe(scene: Scene) -> str:
@@ -166,9 +248,19 @@ def scenes() -> None:
 @click.option("--shard-size", type=int, default=DEFAULT_SHARD_SIZE, show_default=True, help="Scenes per shard.")
 @click.option("--resume", is_flag=True, help="Continue an interrupted run in --out.")
 @click.option("--overwrite", is_flag=True, help="Replace an existing --out.")
-def synth_cli(n: int, seed: int, split: str, out: Path, shard_size: int, resume: bool, overwrite: bool) -> None:
-    """Generate synthetic scenes into Parquet shards."""
-    result = synth(n, seed, split, out, shard_size, resume, overwrite)
+@click.option(
+    "--two-stage",
+    "two_stage",
+    type=int,
+    default=0,
+    show_default=True,
+    help="Stage-2 follow-up scenes per scene (0 = single stage); rows come in groups, see `synth`.",
+)
+def synth_cli(
+    n: int, seed: int, split: str, out: Path, shard_size: int, resume: bool, overwrite: bool, two_stage: int
+) -> None:
+    """Generate synthetic scenes into Parquet shards (test split: each frame preceded by its previous frame)."""
+    result = synth(n, seed, split, out, shard_size, resume, overwrite, two_stage=two_stage)
     click.echo(
         f"scenes synth: wrote {result.scenes_written} scenes ({result.scenes_total} in total, "
         f"{result.shards} shards) to {result.out}"
@@ -177,12 +269,31 @@ def synth_cli(n: int, seed: int, split: str, out: Path, shard_size: int, resume:
 
 @scenes.command("info")
 @click.option("--scenes", "scenes_dir", type=click.Path(path_type=Path), required=True)
-def info_cli(scenes_dir: Path) -> None:
-    """Counts per split, kind and agent type."""
-    result = info(scenes_dir)
+@click.option(
+    "--score-human",
+    "score_human",
+    type=int,
+    default=0,
+    show_default=True,
+    help="Score the human future of the first N scenes and report its sub-score pass rates (0 = off).",
+)
+def info_cli(scenes_dir: Path, score_human: int) -> None:
+    """Counts per split, kind, agent type, light status and stage (optionally the human's sub-score rates)."""
+    result = info(scenes_dir, score_human)
     click.echo(f"shards: {result.shards}")
-    for title, counts in (("split", result.per_split), ("kind", result.per_kind), ("agent type", result.per_agent_type)):
+    for title, counts in (
+        ("split", result.per_split),
+        ("kind", result.per_kind),
+        ("agent type", result.per_agent_type),
+        ("light status", result.per_light_status),
+        ("stage", result.per_stage),
+    ):
         click.echo(f"{title}: " + (", ".join(f"{k}={v}" for k, v in counts.items()) or "none"))
+    click.echo(f"with previous frame: {result.with_previous}")
+    if result.human_scored:
+        rates = ", ".join(f"{k}={v:.3f}" for k, v in result.human_pass_rate.items())
+        click.echo(f"human pass rate ({result.human_scored} scored): {rates}")
+        click.echo(f"human scores 0 somewhere: {result.human_any_zero_rate:.3f}")
     click.echo(f"scenes: {result.scenes}")
 
 

@@ -1,7 +1,15 @@
-"""Synthetic driving scenes (straight and curved multi-lane roads with traffic), deterministic from a seed."""
+"""Synthetic driving scenes (straight, curved and S-curved roads, signalised junctions, traffic, an IDM human with
+occasional rule-bending; previous frames and two-stage follow-ups), deterministic from a seed (docs/synthetic.md)."""
 
 from dreamerad_data.synthetic.config import AgentConfig, EgoConfig, PlacementConfig, RoadConfig, SynthConfig
-from dreamerad_data.synthetic.generator import GENERATOR_NAME, generate_scene, generate_scenes, scene_rng
+from dreamerad_data.synthetic.generator import (
+    GENERATOR_NAME,
+    generate_group,
+    generate_scene,
+    generate_scenes,
+    group_size,
+    scene_rng,
+)
 
 __all__ = [
     "GENERATOR_NAME",
@@ -10,7 +18,9 @@ __all__ = [
     "PlacementConfig",
     "RoadConfig",
     "SynthConfig",
+    "generate_group",
     "generate_scene",
+    "group_size",
     "generate_scenes",
     "scene_rng",
 ]

@@ -1,8 +1,10 @@
 """Traffic of a synthetic scene in the road frame: who is where, and how each object moves over the frames.
 
 Roles: at most one object ahead in the ego lane (``lead_const``, ``lead_braking``, ``stopped_vehicle``,
-``static_in_lane``), an ``oncoming`` vehicle, an ``adjacent_lane`` vehicle, ``parked`` cars at the curb reaching
-into the curb lane, ``crossing_pedestrian`` / ``sidewalk_pedestrian``, and a ``static_on_shoulder`` object.
+``static_in_lane``), an ``oncoming`` vehicle, an ``adjacent_lane`` vehicle, a ``cut_in`` from a neighbour lane, a
+``cyclist`` along the curb, ``parked`` cars at the curb reaching into the curb lane, ``crossing_pedestrian`` /
+``sidewalk_pedestrian``, a ``static_on_shoulder`` object, and at junctions ``cross_traffic``, ``cross_waiting`` and
+``turning`` vehicles on the cross road. Tracks are sampled at any ``times`` (t = 0 is the world's planning frame).
 Obstacles ahead of the ego are put beyond the ego's stopping distance; an object whose swept box (over all frames)
 would overlap an earlier one or the ego's t = 0 box is dropped (crossing pedestrians are exempt).
 """
@@ -14,37 +16,40 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dreamerad_data.synthetic.config import AgentConfig
+from dreamerad_data.synthetic.config import AgentConfig, JunctionConfig
 from dreamerad_data.synthetic.ego import EgoStart
 from dreamerad_data.synthetic.geometry import curvature_at, lane_length, s_at_lane_length
+from dreamerad_data.synthetic.junctions import Junction, turning_track
 from dreamerad_data.synthetic.roads import RoadLayout
 from dreamerad_data.synthetic.tracks import RoadFrameTracks
-from eval.pdm.inputs import FloatArray, VehicleParameters
+from eval.pdm.inputs import BoolArray, FloatArray, VehicleParameters
 
 
 @dataclass(frozen=True)
 class _Track:
-    """One object: ``s, d, ds_dt, dd_dt: [T]``, heading relative to the road, size (L, W, H), type, role."""
+    """One object: ``s, d, ds_dt, dd_dt: [T]``, heading relative to the road (scalar or [T]), size (L, W, H),
+    type, role."""
 
     s: FloatArray
     d: FloatArray
     ds_dt: FloatArray
     dd_dt: FloatArray
-    rel_heading: float
+    rel_heading: float | FloatArray
     size: FloatArray
     type: str
     role: str
 
-    def swept_box(self) -> tuple[float, float, float, float]:
-        """(s_min, s_max, d_min, d_max) covered over all frames [m]."""
-        c, s = abs(math.cos(self.rel_heading)), abs(math.sin(self.rel_heading))
+    def swept_box(self, frames: np.ndarray | slice = slice(None)) -> tuple[float, float, float, float]:
+        """(s_min, s_max, d_min, d_max) covered over ``frames`` (default all) [m]."""
+        rel = np.broadcast_to(np.asarray(self.rel_heading, dtype=np.float64), self.s.shape)[frames]
+        c, s = np.abs(np.cos(rel)), np.abs(np.sin(rel))
         long_half = c * self.size[0] / 2.0 + s * self.size[1] / 2.0
         lat_half = s * self.size[0] / 2.0 + c * self.size[1] / 2.0
         return (
-            float(self.s.min()) - long_half,
-            float(self.s.max()) + long_half,
-            float(self.d.min()) - lat_half,
-            float(self.d.max()) + lat_half,
+            float(np.min(self.s[frames] - long_half)),
+            float(np.max(self.s[frames] + long_half)),
+            float(np.min(self.d[frames] - lat_half)),
+            float(np.max(self.d[frames] + lat_half)),
         )
 
 
@@ -65,10 +70,13 @@ def _size(rng: np.random.Generator, ranges: tuple[tuple[float, float], ...]) -> 
 
 
 def _lane_follow(
-    layout: RoadLayout, s0: float, d: float, speed: FloatArray, direction: float, dt: float
+    layout: RoadLayout, s0: float, d: float, speed: FloatArray, direction: float, times: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
-    """Move along the parallel at ``d`` with lane speeds ``speed [T]`` (direction +1 = forward) -> (s, ds_dt) [T]."""
-    dist = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * dt)])
+    """Move along the parallel at ``d`` with lane speeds ``speed [T]`` at ``times [T]`` (direction +1 = forward),
+    at ``s0`` when t = 0 -> (s, ds_dt) [T]."""
+    dist = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(times))])
+    if times[0] != 0.0:
+        dist = dist - np.interp(0.0, times, dist)
     ell = lane_length(layout.line, np.float64(s0), d) + direction * dist
     s = s_at_lane_length(layout.line, ell, d)
     return s, direction * speed / (1.0 - curvature_at(layout.line, s) * d)
@@ -128,7 +136,7 @@ def _ego_lane_objects(
             speed = np.where(times < start, u0, np.maximum(u0 - decel * (times - start), 0.0))
             need = _stopping_gap(v, config) - (u0 * start + u0 * u0 / (2.0 * decel))
         gap = max(float(rng.uniform(*config.lead_gap_m)), need, config.placement_spare_gap_m)
-        s, ds_dt = _lane_follow(layout, _s_ahead(layout, ego, front, gap, size[0] / 2.0), d, speed, 1.0, dt)
+        s, ds_dt = _lane_follow(layout, _s_ahead(layout, ego, front, gap, size[0] / 2.0), d, speed, 1.0, times)
         return [_Track(s, np.full(t, d), ds_dt, np.zeros(t), 0.0, size, "VEHICLE", role)]
     if role == "stopped_vehicle":
         size = _size(rng, config.vehicle_size_m)
@@ -153,6 +161,46 @@ def _ego_lane_objects(
     return []
 
 
+def _cross_traffic(
+    rng: np.random.Generator,
+    layout: RoadLayout,
+    junction: Junction,
+    cross_green: BoolArray,
+    config: AgentConfig,
+    junction_config: JunctionConfig,
+    times: FloatArray,
+) -> list[_Track]:
+    """Vehicles on the cross road: crossing the box while their light is green at t = 0, else waiting at their
+    stop line (``s`` = the cross lane's x, ``d`` along the cross road)."""
+    out = []
+    t = times.shape[0]
+    count = int(rng.integers(junction_config.cross_vehicle_count[0], junction_config.cross_vehicle_count[1] + 1))
+    for _ in range(count):
+        size = _size(rng, config.vehicle_size_m)
+        up = (not junction.has_top_arm) or rng.random() < 0.5
+        lanes = junction.num_up_lanes if up else junction.num_down_lanes
+        k = int(rng.integers(lanes))
+        x = junction.up_lane_x_m(k) if up else junction.down_lane_x_m(k)
+        sign = 1.0 if up else -1.0
+        heading = sign * math.pi / 2.0
+        stop_d = junction.y0_m - 1.0 - size[0] / 2.0 if up else junction.y1_m + 1.0 + size[0] / 2.0
+        turn = rng.random() < junction_config.turning_probability
+        if turn and up and bool(cross_green.all()) and layout is not None:
+            u = float(rng.uniform(*junction_config.turning_speed_mps))
+            u0 = -float(rng.uniform(*junction_config.turning_start_m))
+            x_t, y_t, vx, vy, h = turning_track(junction, layout, u0, u, times)
+            out.append(_Track(x_t, y_t, vx, vy, h, size, "VEHICLE", "turning"))
+            continue
+        if bool(cross_green[0]) and bool(cross_green[-1]):
+            u = float(rng.uniform(*junction_config.cross_speed_mps))
+            d0 = stop_d - sign * float(rng.uniform(-5.0, 25.0))
+            out.append(_Track(np.full(t, x), d0 + sign * u * times, np.zeros(t), np.full(t, sign * u), heading, size, "VEHICLE", "cross_traffic"))
+        else:
+            d0 = stop_d - sign * float(rng.uniform(0.0, 12.0))
+            out.append(_static(x, d0, heading, size, "VEHICLE", "cross_waiting", t))
+    return out
+
+
 def sample_agents(
     rng: np.random.Generator,
     layout: RoadLayout,
@@ -160,8 +208,20 @@ def sample_agents(
     config: AgentConfig,
     vehicle: VehicleParameters,
     frame_times_s: FloatArray,
+    junction: Junction | None = None,
+    ego_green: BoolArray | None = None,
+    cross_green: BoolArray | None = None,
+    junction_config: JunctionConfig | None = None,
+    world_frames: np.ndarray | None = None,
 ) -> RoadFrameTracks:
-    """Draw every role (see the module docstring) and return their road-frame tracks over ``frame_times_s [T]``."""
+    """Draw every role (see the module docstring) and return their road-frame tracks over ``frame_times_s [T]``.
+
+    At a junction, ``ego_green`` / ``cross_green: [T] bool`` are the frames each axis may enter the box; objects
+    that would stand in the box or park near it are dropped, and moving leads must stop short of a non-green box.
+    Every keep/drop decision looks only at ``world_frames`` (a boolean mask over ``frame_times_s``: the world's own
+    4 s), so every frame of a world (previous, stage 2) keeps the same objects; ``ego_green`` / ``cross_green`` are
+    over those world frames.
+    """
     times = frame_times_s
     t, dt, v = times.shape[0], float(times[1] - times[0]), ego.speed_mps
     front = vehicle.front_length_m
@@ -175,8 +235,12 @@ def sample_agents(
     placed: list[_Track] = []
     boxes = [ego_box]
 
+    decide = slice(None) if world_frames is None else world_frames
+
     def add(track: _Track, check: bool = True) -> None:
-        box = track.swept_box()
+        box = track.swept_box(decide)
+        if junction is not None and not _junction_allows(track, box, junction, ego_green, junction_config, decide):
+            return
         if check and any(_overlaps(box, other, config.swept_clearance_m) for other in boxes):
             return
         placed.append(track)
@@ -192,7 +256,7 @@ def sample_agents(
         s0 = ego.s_m + float(rng.uniform(*config.oncoming_ahead_m))
         d = layout.oncoming_lane_offset_m(lane)
         s, ds_dt = _lane_follow(
-            layout, s0, d, np.full(t, float(rng.uniform(*config.oncoming_speed_mps))), -1.0, dt
+            layout, s0, d, np.full(t, float(rng.uniform(*config.oncoming_speed_mps))), -1.0, times
         )
         add(_Track(s, np.full(t, d), ds_dt, np.zeros(t), math.pi, size, "VEHICLE", "oncoming"))
 
@@ -204,8 +268,33 @@ def sample_agents(
         s0 = ego.s_m + float(rng.uniform(*config.adjacent_offset_m))
         u = max(v, config.adjacent_min_speed_mps) * float(rng.uniform(*config.adjacent_speed_factor))
         d = layout.forward_lane_offset_m(lane)
-        s, ds_dt = _lane_follow(layout, s0, d, np.full(t, u), 1.0, dt)
+        s, ds_dt = _lane_follow(layout, s0, d, np.full(t, u), 1.0, times)
         add(_Track(s, np.full(t, d), ds_dt, np.zeros(t), 0.0, size, "VEHICLE", "adjacent_lane"))
+
+    if layout.num_forward_lanes > 1 and rng.random() < config.cut_in_probability:
+        others = [i for i in (ego.lane_index - 1, ego.lane_index + 1) if 0 <= i < layout.num_forward_lanes]
+        lane = others[int(rng.integers(len(others)))]
+        size = _size(rng, config.vehicle_size_m)
+        u = max(v, config.adjacent_min_speed_mps) * float(rng.uniform(*config.cut_in_speed_factor))
+        gap = max(float(rng.uniform(*config.cut_in_gap_m)), config.placement_spare_gap_m + max(0.0, v - u) * 3.0)
+        s0 = _s_ahead(layout, ego, front, gap, size[0] / 2.0)
+        d_from, d_to = layout.forward_lane_offset_m(lane), ego.lane_offset_m
+        start = float(rng.uniform(*config.cut_in_start_s))
+        x = np.clip((times - start) / config.cut_in_duration_s, 0.0, 1.0)
+        d = d_from + (d_to - d_from) * (3 * x**2 - 2 * x**3)
+        dd = (d_to - d_from) * (6 * x - 6 * x**2) / config.cut_in_duration_s
+        s, ds_dt = _lane_follow(layout, s0, d_from, np.full(t, u), 1.0, times)
+        add(_Track(s, d, ds_dt, dd, 0.0, size, "VEHICLE", "cut_in"))
+
+    if rng.random() < config.cyclist_probability:
+        size = _size(rng, config.cyclist_size_m)
+        u = float(rng.uniform(*config.cyclist_speed_mps))
+        d = layout.right_edge_m + config.cyclist_curb_offset_m + size[1] / 2.0
+        gap = float(rng.uniform(*config.cyclist_ahead_m))
+        if ego.lane_index == layout.num_forward_lanes - 1:
+            gap = max(gap, max(0.0, v * v - u * u) / (2.0 * config.placement_decel_mps2) + config.placement_spare_gap_m)
+        s, ds_dt = _lane_follow(layout, _s_ahead(layout, ego, front, gap, size[0] / 2.0), d, np.full(t, u), 1.0, times)
+        add(_Track(s, np.full(t, d), ds_dt, np.zeros(t), 0.0, size, "BICYCLE", "cyclist"))
 
     if parked:
         count = int(rng.integers(config.parked_count[0], config.parked_count[1] + 1))
@@ -251,7 +340,7 @@ def sample_agents(
         direction = 1.0 if rng.random() < 0.5 else -1.0
         s0 = ego.s_m + float(rng.uniform(*config.sidewalk_ahead_m))
         s, ds_dt = _lane_follow(
-            layout, s0, d, np.full(t, float(rng.uniform(*config.pedestrian_speed_mps))), direction, dt
+            layout, s0, d, np.full(t, float(rng.uniform(*config.pedestrian_speed_mps))), direction, times
         )
         add(
             _Track(
@@ -273,7 +362,33 @@ def sample_agents(
         s = ego.s_m + float(rng.uniform(*config.shoulder_ahead_m))
         add(_static(s, d, 0.0, size, kind, "static_on_shoulder", t))
 
+    if junction is not None and cross_green is not None and junction_config is not None:
+        for track in _cross_traffic(rng, layout, junction, cross_green, config, junction_config, times):
+            add(track)
+
     return _stack(placed, t)
+
+
+def _junction_allows(
+    track: _Track,
+    box: tuple[float, float, float, float],
+    junction: Junction,
+    ego_green: BoolArray | None,
+    config: JunctionConfig | None,
+    frames: np.ndarray | slice = slice(None),
+) -> bool:
+    """Whether an object fits a junction scene (see ``sample_agents``), judged over ``frames``."""
+    if track.role in ("cross_traffic", "cross_waiting", "crossing_pedestrian", "turning"):
+        return True
+    keep = config.keep_clear_m if config is not None else 10.0
+    if track.role in ("parked", "static_on_shoulder", "sidewalk_pedestrian", "pulling_out"):
+        return box[1] < junction.x0_m - keep or box[0] > junction.x1_m + keep
+    if box[1] > junction.x0_m - 1.0 and box[0] < junction.x1_m + 1.0 and not np.any(track.ds_dt):
+        return False  # nothing stands inside the box
+    if np.any(track.ds_dt) and ego_green is not None and not bool(ego_green.all()):
+        s = track.s[frames]
+        return bool(s.max() + track.size[0] / 2.0 < junction.x0_m - 1.0 or s.min() > junction.x1_m)
+    return True
 
 
 def _stack(tracks: list[_Track], t: int) -> RoadFrameTracks:
@@ -285,7 +400,7 @@ def _stack(tracks: list[_Track], t: int) -> RoadFrameTracks:
             e2,
             e2,
             e2,
-            np.zeros(0),
+            e2,
             np.zeros((0, 3)),
             np.zeros(0, dtype="<U1"),
             np.zeros(0, dtype="<U1"),
@@ -296,7 +411,7 @@ def _stack(tracks: list[_Track], t: int) -> RoadFrameTracks:
         d_m=np.stack([tr.d for tr in tracks]),
         ds_dt_mps=np.stack([tr.ds_dt for tr in tracks]),
         dd_dt_mps=np.stack([tr.dd_dt for tr in tracks]),
-        rel_heading_rad=np.array([tr.rel_heading for tr in tracks]),
+        rel_heading_rad=np.stack([np.broadcast_to(np.asarray(tr.rel_heading, dtype=np.float64), (t,)) for tr in tracks]),
         size_m=np.stack([tr.size for tr in tracks]),
         types=np.array([tr.type for tr in tracks]),
         roles=np.array([tr.role for tr in tracks]),

@@ -13,7 +13,8 @@ US_SPEED_LIMITS_MPS: tuple[float, ...] = (11.176, 13.4112, 15.6464, 17.8816, 20.
 class RoadConfig:
     """Road geometry (see the golden README, "How the scenes were generated")."""
 
-    kinds: tuple[str, ...] = ("straight", "curve")
+    kinds: tuple[str, ...] = ("straight", "curve", "s_curve", "junction4", "junction3")
+    kind_weights: tuple[float, ...] = (0.25, 0.2, 0.15, 0.25, 0.15)
     length_m: tuple[float, float] = (260.0, 320.0)
     lane_width_m: tuple[float, float] = (3.0, 3.9)
     forward_lanes: tuple[int, int] = (1, 3)  # inclusive
@@ -26,6 +27,9 @@ class RoadConfig:
     min_edge_radius_m: float = 12.0
     curve_lead_in_m: tuple[float, float] = (0.0, 80.0)
     curve_angle_rad: tuple[float, float] = (math.pi / 4.0, 0.75 * math.pi)
+    #: Turning angle of each of the two opposite arcs of an S-curve [rad].
+    s_curve_angle_rad: tuple[float, float] = (math.pi / 8.0, math.pi / 3.0)
+    s_curve_radius_m: tuple[float, float] = (60.0, 200.0)
     #: nuPlan baselines have ~1 m vertex spacing.
     baseline_spacing_m: float = 1.0
     polygon_spacing_m: float = 2.0
@@ -34,8 +38,70 @@ class RoadConfig:
     speed_limits_mps: tuple[float, ...] = US_SPEED_LIMITS_MPS
     road_speed_limit_missing_probability: float = 0.3
     element_speed_limit_missing_probability: float = 0.1
+    #: Share of roads with oncoming lanes that have a non-drivable median, and its width [m].
+    median_probability: float = 0.25
+    median_m: tuple[float, float] = (0.5, 2.5)
+    #: Car parks beside the forward curb of straight roads (with a driveway when behind a curb strip).
+    carpark_probability: float = 0.35
+    carpark_touching_probability: float = 0.5
+    carpark_gap_m: tuple[float, float] = (0.5, 2.5)
+    carpark_start_s_m: tuple[float, float] = (40.0, 160.0)
+    carpark_length_m: tuple[float, float] = (20.0, 60.0)
+    carpark_depth_m: tuple[float, float] = (12.0, 30.0)
+    driveway_width_m: float = 6.0
     #: Map-object ids are decimal integers in [low, high), as in nuPlan GeoPackages.
     map_id_range: tuple[int, int] = (100_000, 1_000_000)
+
+
+@dataclass(frozen=True)
+class JunctionConfig:
+    """Signalised 4-way / T junctions (``junctions.py``); the ego road is straight through the box."""
+
+    oncoming_lanes: tuple[int, int] = (1, 2)  # inclusive
+    cross_lanes: tuple[int, int] = (1, 2)  # inclusive, per direction
+    #: Extra room between the crossing roads and the INTERSECTION box edges (curb radius) [m].
+    setback_m: tuple[float, float] = (4.0, 8.0)
+    #: Road s of the ego's stop line (the box's near edge) [m].
+    stop_line_s_m: tuple[float, float] = (115.0, 165.0)
+    #: Distance from the ego's front bumper to the stop line at t = 0 [m].
+    approach_distance_m: tuple[float, float] = (6.0, 60.0)
+    exit_length_m: tuple[float, float] = (60.0, 120.0)
+    arm_length_m: tuple[float, float] = (50.0, 90.0)
+    #: Urban speed limits (25, 30, 35 mph) [m/s].
+    speed_limits_mps: tuple[float, ...] = US_SPEED_LIMITS_MPS[:3]
+    #: Share of junction scenes with traffic lights.
+    signalised_probability: float = 0.85
+    #: Ego-axis signal patterns and their weights (``junctions.SIGNAL_PATTERNS``).
+    patterns: tuple[str, ...] = ("green", "red", "green_to_red", "yellow_to_red", "red_to_green", "all_red")
+    pattern_weights: tuple[float, ...] = (0.2, 0.2, 0.2, 0.1, 0.2, 0.1)
+    change_at_s: tuple[float, float] = (0.5, 2.5)
+    #: When a green turns yellow (``green_to_red``) [s].
+    yellow_at_s: tuple[float, float] = (0.0, 1.0)
+    yellow_s: tuple[float, float] = (3.0, 4.0)
+    all_red_s: float = 1.0
+    #: Deceleration the ego accepts to stop at a yellow / the red it sees coming [m/s^2].
+    stop_decel_mps2: float = 3.0
+    #: Ego speed is capped so it can stop before a red at this deceleration [m/s^2], plus spare distance [m].
+    approach_decel_mps2: float = 2.0
+    approach_spare_m: float = 4.0
+    #: Share of red-light stops that end past the stop line (a late stop the human filter must forgive).
+    late_stop_probability: float = 0.08
+    late_stop_overshoot_m: tuple[float, float] = (4.5, 7.0)
+    #: A late-stopping human starts this far before the line [m] at these speeds [m/s].
+    late_stop_distance_m: tuple[float, float] = (2.0, 8.0)
+    late_stop_speed_mps: tuple[float, float] = (2.0, 6.0)
+    #: Share of stoppable yellows the human runs anyway.
+    yellow_run_probability: float = 0.1
+    #: Vehicles on the cross road (crossing on its green, waiting on its red).
+    cross_vehicle_count: tuple[int, int] = (0, 3)  # inclusive
+    cross_speed_mps: tuple[float, float] = (5.0, 12.0)
+    #: Share of cross-road vehicles (on a cross green) that turn right onto the ego road beyond the box.
+    turning_probability: float = 0.4
+    turning_speed_mps: tuple[float, float] = (3.0, 5.5)
+    #: Distance before the cross road's stop line at t = 0 [m].
+    turning_start_m: tuple[float, float] = (0.0, 15.0)
+    #: Parked cars and shoulder objects keep this far from the box [m].
+    keep_clear_m: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -45,6 +111,8 @@ class PlacementConfig:
     origin_x_m: float = 664_000.0
     origin_y_m: float = 3_997_000.0
     origin_spread_m: float = 3_000.0
+    #: Share of scenes mirrored to left-hand traffic.
+    left_hand_traffic_probability: float = 0.15
     timestamp_us: tuple[int, int] = (1_620_000_000_000_000, 1_635_000_000_000_000)
     #: Seconds between the log start (its name) and the planning frame.
     log_elapsed_s: tuple[int, int] = (20, 1_200)
@@ -71,7 +139,7 @@ class EgoConfig:
     #: Each driver's lateral-acceleration limit on curves (speed <= sqrt(limit / curvature)) [m/s^2].
     lateral_acceleration_limit_mps2: tuple[float, float] = (1.5, 3.0)
     #: Share of scenes whose initial steering angle / yaw rate match the lane curvature (NavSim logs give 0).
-    curvature_steering_probability: float = 0.2
+    curvature_steering_probability: float = 0.3
     #: Human past sample times (NavSim ``get_ego_past_trajectory(0, 1.5)`` at 2 Hz), the last is t = 0 [s].
     past_times_s: tuple[float, ...] = (-1.5, -1.0, -0.5, 0.0)
     #: Desired speed = current speed + this, at least ``min_desired_speed_mps`` [m/s].
@@ -108,7 +176,7 @@ class AgentConfig:
         "static_in_lane",
         "none",
     )
-    ego_lane_role_weights: tuple[float, ...] = (0.3, 0.2, 0.2, 0.1, 0.2)
+    ego_lane_role_weights: tuple[float, ...] = (0.25, 0.15, 0.2, 0.2, 0.2)
     oncoming_probability: float = 0.7
     adjacent_lane_probability: float = 0.5
     parked_probability: float = 0.3
@@ -129,6 +197,18 @@ class AgentConfig:
     #: Adjacent-lane vehicles drive at this factor times max(ego speed, ``adjacent_min_speed_mps``).
     adjacent_speed_factor: tuple[float, float] = (0.7, 1.2)
     adjacent_min_speed_mps: float = 3.0
+    #: A vehicle ahead in a neighbour lane that moves into the ego lane.
+    cut_in_probability: float = 0.2
+    cut_in_speed_factor: tuple[float, float] = (0.8, 1.1)
+    cut_in_gap_m: tuple[float, float] = (8.0, 30.0)
+    cut_in_start_s: tuple[float, float] = (0.0, 2.0)
+    cut_in_duration_s: float = 2.5
+    #: A cyclist riding along the forward curb.
+    cyclist_probability: float = 0.15
+    cyclist_speed_mps: tuple[float, float] = (3.0, 7.0)
+    cyclist_ahead_m: tuple[float, float] = (5.0, 50.0)
+    cyclist_curb_offset_m: float = 0.5
+    cyclist_size_m: tuple[tuple[float, float], ...] = ((1.6, 1.9), (0.5, 0.7), (1.5, 1.9))
     parked_count: tuple[int, int] = (1, 3)  # inclusive
     parked_ahead_m: tuple[float, float] = (5.0, 60.0)
     #: Bumper-to-bumper clearance between consecutive parked cars [m].
@@ -158,10 +238,50 @@ class AgentConfig:
 
 
 @dataclass(frozen=True)
+class ManoeuvreConfig:
+    """The human's lateral manoeuvres (``manoeuvres.py``)."""
+
+    #: Share of eligible scenes (ego in the innermost lane, oncoming lanes, a standing obstacle ahead) whose human
+    #: overtakes through the oncoming lane.
+    overtake_probability: float = 0.8
+    #: Share of multi-lane scenes (not overtaking) whose human changes lane.
+    lane_change_probability: float = 0.35
+    min_speed_mps: float = 4.0
+    start_delay_s: tuple[float, float] = (0.0, 0.6)
+    lane_change_s: float = 3.0
+    overtake_ramp_s: float = 2.2
+    min_ramp_m: float = 15.0
+    #: Room kept between the manoeuvring ego box and the road edge [m] (tracking overshoot, heading).
+    edge_margin_m: float = 0.7
+    overtake_clearance_m: float = 0.6
+    #: The oncoming lanes must be free this far past the obstacle [m] (and over the whole horizon).
+    oncoming_free_m: float = 40.0
+    #: Room kept between an overtaking ego box (its centre line) and the far road edge [m].
+    overtake_edge_margin_m: float = 0.2
+
+
+@dataclass(frozen=True)
+class TwoStageConfig:
+    """Stage-2 starts: perturbations of the stage-1 human's end state (NavSim navhard_two_stage style)."""
+
+    #: Stage-2 frames start this long after stage 1 [s] (the stage-1 horizon).
+    time_offset_s: float = 4.0
+    along_sigma_m: float = 1.5
+    speed_factor: tuple[float, float] = (0.7, 1.2)
+    lateral_sigma_m: float = 0.3
+    lateral_max_m: float = 0.5
+    heading_sigma_rad: float = 0.04
+    heading_max_rad: float = 0.1
+
+
+@dataclass(frozen=True)
 class SynthConfig:
     """The whole generator's configuration."""
 
     road: RoadConfig = field(default_factory=RoadConfig)
+    junction: JunctionConfig = field(default_factory=JunctionConfig)
     placement: PlacementConfig = field(default_factory=PlacementConfig)
     ego: EgoConfig = field(default_factory=EgoConfig)
     agents: AgentConfig = field(default_factory=AgentConfig)
+    two_stage: TwoStageConfig = field(default_factory=TwoStageConfig)
+    manoeuvre: ManoeuvreConfig = field(default_factory=ManoeuvreConfig)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -24,7 +25,16 @@ from dreamerad_data.synthetic.geometry import (
 from dreamerad_data.synthetic.roads import RoadLayout
 from dreamerad_data.synthetic.tracks import RoadFrameTracks
 from eval.pdm.frames import global_to_ego
+from eval.pdm.idm import IDMConfig, idm_acceleration
 from eval.pdm.inputs import STATE_SIZE, EgoStates, FloatArray, StateIndex, VehicleParameters
+
+
+class LateralProfile(Protocol):
+    """A lateral offset over the lane position (``manoeuvres.LateralManoeuvre``)."""
+
+    def offset(self, ell: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(offset [N] [m], slope [N]) at lane positions ``ell [N]``."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -63,14 +73,11 @@ def sample_ego_start(
     room = (layout.lane_width_m - vehicle.width_m) / 2.0 - config.lane_edge_clearance_m
     max_lateral = max(0.0, min(config.lateral_offset_max_m, room))
     lateral = float(np.clip(rng.normal(0.0, config.lateral_offset_sigma_m), -max_lateral, max_lateral))
-    heading = float(
-        np.clip(
-            rng.normal(0.0, config.heading_error_sigma_rad),
-            -config.heading_error_max_rad,
-            config.heading_error_max_rad,
-        )
-    )
     curvature = max_lane_curvature_1pm(layout, lane_offset)
+    # The front corners stay in the lane: what the offset leaves, less the bulge of the box on the curve.
+    corner_room = room + config.lane_edge_clearance_m - abs(lateral) - 0.5 * vehicle.front_length_m**2 * curvature
+    max_heading = min(config.heading_error_max_rad, max(0.0, corner_room - 0.1) / vehicle.front_length_m)
+    heading = float(np.clip(rng.normal(0.0, config.heading_error_sigma_rad), -max_heading, max_heading))
     limit = float(rng.uniform(*config.lateral_acceleration_limit_mps2))
     cap = math.sqrt(limit / curvature) if curvature > 0 else math.inf
     stationary = rng.random() < config.stationary_probability
@@ -122,6 +129,7 @@ def ego_history(
         layout, ego, ell, np.full(n, ego.lateral_offset_m), np.full(n, ego.heading_error_rad)
     )
     speed = np.maximum(ego.speed_mps + ego.acceleration_mps2 * t, 0.0)
+    curvature = curvature * placement.handedness
     states = np.zeros((n, STATE_SIZE))
     states[:, : StateIndex.HEADING + 1] = _global_poses(placement, local)
     states[:, StateIndex.VELOCITY_X] = speed
@@ -159,7 +167,7 @@ def simulate_follower(
         + abs(ego.heading_error_rad) * front
     )
     if tracks.num_agents:
-        lat = tracks.lateral_half_extent_m()[:, None]
+        lat = tracks.lateral_half_extent_m()
         centre = d_lane + ego.lateral_offset_m
         in_swath = (
             (tracks.d_m + lat > centre - half_swath) & (tracks.d_m - lat < centre + half_swath) & tracks.valid
@@ -169,7 +177,7 @@ def simulate_follower(
         blocking = np.lib.stride_tricks.sliding_window_view(padded, look + 1, axis=1)[:, :t].any(axis=-1)
         k = curvature_at(line, tracks.s_m)
         scale = (1.0 - k * d_lane) / (1.0 - k * tracks.d_m)
-        back = lane_length(line, tracks.s_m, d_lane) - tracks.longitudinal_half_extent_m()[:, None] * scale
+        back = lane_length(line, tracks.s_m, d_lane) - tracks.longitudinal_half_extent_m() * scale
         back = np.where(blocking, back, np.inf)
         along = tracks.ds_dt_mps * (1.0 - k * d_lane)
     else:
@@ -179,23 +187,25 @@ def simulate_follower(
     backs, alongs = back.T.tolist(), along.T.tolist()
     ell = [ego.lane_position_m(layout)] + [0.0] * (t - 1)
     speed = [ego.speed_mps] + [0.0] * (t - 1)
-    a_max, b = config.idm_max_accel_mps2, config.idm_comfort_decel_mps2
     v0 = max(ego.desired_speed_mps, 1e-3)
     dt = frame_interval_s
+    params = IDMConfig(
+        min_gap_m=config.idm_min_gap_m,
+        headway_s=config.idm_headway_s,
+        accel_max_mps2=config.idm_max_accel_mps2,
+        decel_max_mps2=config.idm_comfort_decel_mps2,
+        acceleration_exponent=config.idm_exponent,
+    )
     for i in range(t - 1):
         x, v = ell[i], speed[i]
         leader = _nearest_ahead(backs[i], x)
-        free = 1.0 - (v / v0) ** config.idm_exponent
-        if leader >= 0:
-            gap = max(backs[i][leader] - (x + front), 0.1)
-            dv = v - alongs[i][leader]
-            s_star = config.idm_min_gap_m + max(
-                0.0, v * config.idm_headway_s + v * dv / (2.0 * math.sqrt(a_max * b))
+        # eval.pdm.idm (NavSim's BatchIDMPolicy formula); nothing ahead: a leader at infinity.
+        lead_x, lead_v = (backs[i][leader], alongs[i][leader]) if leader >= 0 else (math.inf, v)
+        accel = float(
+            idm_acceleration(
+                x + front, v, lead_x, lead_v, 0.0, v0, params, brake_limit_mps2=config.idm_max_decel_mps2
             )
-            accel = a_max * (free - (s_star / gap) ** 2)
-        else:
-            accel = a_max * free
-        accel = max(accel, -config.idm_max_decel_mps2)
+        )
         v_next = v + accel * dt
         if v_next < 0.0:
             x_next, v_next = x + (v * v / (-2.0 * accel) if accel < 0 else 0.0), 0.0
@@ -241,12 +251,18 @@ def human_future_poses(
     ell: FloatArray,
     pose_frames: np.ndarray,
     config: EgoConfig,
+    manoeuvre: LateralProfile | None = None,
 ) -> FloatArray:
     """Ego-frame poses [N, 3] of the follower (lane positions ``ell: [T]``) at frames ``pose_frames``; the initial
-    offset and heading error settle with the distance driven (:func:`settle_offset`), so a standing ego stays put."""
+    offset and heading error settle with the distance driven (:func:`settle_offset`), so a standing ego stays put;
+    a ``manoeuvre``'s lateral offset over ``ell`` comes on top."""
     ell_p = ell[pose_frames]
     offset, heading_error = settle_offset(
         ego.lateral_offset_m, ego.heading_error_rad, ell_p - ell[0], config.offset_settle_m
     )
+    if manoeuvre is not None:
+        extra, slope = manoeuvre.offset(ell_p)
+        offset = offset + extra
+        heading_error = np.arctan(np.tan(heading_error) + slope)
     local, _ = ego_local_poses(layout, ego, ell_p, offset, heading_error)
     return global_to_ego(initial.states[0, : StateIndex.HEADING + 1], _global_poses(placement, local))

@@ -1,25 +1,40 @@
-"""Synthetic scenes: road network, ego and traffic composed into a validated ``Scene``.
+"""Synthetic scenes: road network, ego and traffic composed into a validated ``Scene``; groups of frames.
 
 Determinism: scene ``index`` of ``seed`` draws everything from
 ``np.random.default_rng(np.random.SeedSequence([seed, index]))`` in a fixed order, so the same (seed, index, config)
-gives bit-identical arrays on every run and machine, and scenes can be made in any order or in parallel.
+gives bit-identical arrays on every run and machine, and scenes can be made in any order or in parallel. The other
+frames of a world (its previous frame, its stage-2 follow-ups) replay the same draws at another time; their tokens
+and perturbations come from ``SeedSequence([seed, index, ...])`` streams of their own.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import math
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
 
 from dreamerad_data.scene import Provenance, Scene, SceneIdentity
 from dreamerad_data.synthetic.agents import sample_agents
 from dreamerad_data.synthetic.config import PlacementConfig, SynthConfig
-from dreamerad_data.synthetic.ego import ego_history, human_future_poses, sample_ego_start, simulate_follower
-from dreamerad_data.synthetic.geometry import Placement
-from dreamerad_data.synthetic.roads import RoadLayout, build_road_map, route_for_lane, sample_road_layout
-from dreamerad_data.synthetic.tracks import past_agent_tracks, to_agent_tracks
+from dreamerad_data.synthetic.ego import EgoStart, ego_history, human_future_poses, sample_ego_start, simulate_follower
+from dreamerad_data.synthetic.geometry import Placement, s_at_lane_length
+from dreamerad_data.synthetic.junctions import build_junction_map, sample_junction
+from dreamerad_data.synthetic.manoeuvres import plan_manoeuvre, without_tracks
+from dreamerad_data.synthetic.signals import cap_for_stop_line, sample_signals, stop_line_blocker
+from dreamerad_data.synthetic.roads import (
+    RoadLayout,
+    RoadMap,
+    add_carpark,
+    build_road_map,
+    route_for_lane,
+    sample_carpark,
+    sample_road_layout,
+)
+from dreamerad_data.synthetic.tracks import concat_tracks, past_agent_tracks, slice_frames, to_agent_tracks
 from eval.pdm.frames import poses_to_ego_states
 from eval.pdm.inputs import (
     FRAME_INTERVAL_S,
@@ -35,7 +50,7 @@ from eval.pdm.inputs import (
 )
 
 #: Generator name and version recorded in every scene's provenance.
-GENERATOR_NAME: str = "dreamerad_data.synthetic v1"
+GENERATOR_NAME: str = "dreamerad_data.synthetic v2"
 #: Past detections are at these offsets from the planning frame [s].
 PAST_AGENT_OFFSETS_S: tuple[float, ...] = (-1.5, -1.0, -0.5)
 #: The default configuration (frozen, so safe to share).
@@ -57,7 +72,8 @@ def _placement(rng: np.random.Generator, config: PlacementConfig) -> Placement:
     rotation = float(rng.uniform(-math.pi, math.pi))
     x = config.origin_x_m + float(rng.uniform(-config.origin_spread_m, config.origin_spread_m))
     y = config.origin_y_m + float(rng.uniform(-config.origin_spread_m, config.origin_spread_m))
-    return Placement(rotation, x, y)
+    mirrored = bool(rng.random() < config.left_hand_traffic_probability)
+    return Placement(rotation, x, y, mirrored)
 
 
 def _time_and_log(rng: np.random.Generator, config: PlacementConfig) -> tuple[int, str]:
@@ -77,45 +93,173 @@ def _layout_tags(layout: RoadLayout) -> list[str]:
         tags.append("multi_lane")
     if layout.num_oncoming_lanes:
         tags.append("oncoming_lanes")
+    if layout.median_m > 0.0:
+        tags.append("median")
     if not math.isfinite(layout.speed_limit_mps):
         tags.append("speed_limit_missing")
     return tags
 
 
+def _map_tags(road_map: RoadMap) -> list[str]:
+    return ["carpark"] if np.any(road_map.map.layers == "CARPARK_AREA") else []
+
+
+def _placement_tags(placement: Placement) -> list[str]:
+    return ["left_hand_traffic"] if placement.mirrored else []
+
+
+@dataclass(frozen=True)
+class FrameRequest:
+    """Which frame of world ``(seed, index)`` to build: ``time_shift_s`` from the world's planning time, the ego
+    start to use (None: the world's own), the token stream ``token_key`` (() = the world's) and identity links."""
+
+    time_shift_s: float = 0.0
+    ego_start: EgoStart | None = None
+    token_key: tuple[int, ...] = ()
+    previous_token: str | None = None
+    stage: int | None = None
+    parent_token: str | None = None
+
+
+@dataclass(frozen=True)
+class FrameEnd:
+    """The human's lane position [m] and speed [m/s] at the frame's last scoring frame, and the ego start used."""
+
+    ell_m: float
+    speed_mps: float
+    ego: EgoStart
+
+
 def generate_scene(seed: int, index: int, split: str, config: SynthConfig = DEFAULT_CONFIG) -> Scene:
     """Scene ``index`` of the synthetic set ``seed`` (see the module docstring for the random stream)."""
+    return build_frame(seed, index, split, config, FrameRequest())[0]
+
+
+def shift_ego_start(ego: EgoStart, layout: RoadLayout, dt_s: float) -> EgoStart:
+    """The ego ``dt_s`` later (< 0: earlier) along its constant-acceleration past/lane, same offset and heading."""
+    ell = ego.lane_position_m(layout) + ego.speed_mps * dt_s + 0.5 * ego.acceleration_mps2 * dt_s * dt_s
+    s = float(s_at_lane_length(layout.line, np.float64(ell), ego.lane_offset_m))
+    speed = max(ego.speed_mps + ego.acceleration_mps2 * dt_s, 0.0)
+    accel = ego.acceleration_mps2 if speed > 0.0 else 0.0
+    return dataclasses.replace(ego, s_m=s, speed_mps=speed, acceleration_mps2=accel)
+
+
+def build_frame(
+    seed: int, index: int, split: str, config: SynthConfig, request: FrameRequest
+) -> tuple[Scene, FrameEnd]:
+    """One frame of world ``(seed, index)``: every random draw of the world is the same for every request, so the
+    previous frame and the stage-2 frames see the same roads and traffic, shifted in time."""
     rng = scene_rng(seed, index)
     vehicle = VehicleParameters()
     token = _token(rng)
+    if request.token_key:
+        token = _token(np.random.default_rng(np.random.SeedSequence([seed, index, *request.token_key])))
     placement = _placement(rng, config.placement)
-    time_us, log_name = _time_and_log(rng, config.placement)
-    kind = config.road.kinds[int(rng.integers(len(config.road.kinds)))]
+    world_time_us, log_name = _time_and_log(rng, config.placement)
+    shift_us = int(round(request.time_shift_s * 1e6))
+    time_us = world_time_us + shift_us
+    weights = np.asarray(config.road.kind_weights, dtype=np.float64)
+    kind = config.road.kinds[int(rng.choice(len(weights), p=weights / weights.sum()))]
+    # Frames on the 0.1 s grid of world time; the agents are sampled over the world's own 4 s and this frame's.
+    shift_frames = int(round(request.time_shift_s / FRAME_INTERVAL_S))
+    last = NUM_SCORING_FRAMES - 1
+    grid_frames = np.arange(min(0, shift_frames), max(last, shift_frames + last) + 1)
+    grid_times_s = grid_frames * FRAME_INTERVAL_S
+    world_frames = (grid_frames >= 0) & (grid_frames <= last)
+    frame_columns = np.flatnonzero((grid_frames >= shift_frames) & (grid_frames <= shift_frames + last))
+    frame_times_s = grid_times_s[frame_columns]
+    frame_time_us = time_us + FRAME_INTERVAL_US * np.arange(NUM_SCORING_FRAMES, dtype=np.int64)
 
-    # 1. Road network.
-    layout = sample_road_layout(rng, config.road, kind)
-    road_map = build_road_map(layout, placement, rng, config.road)
+    # 1. Road network (and, at a junction, its signals).
+    junction, signals, world_signals = None, None, None
+    if kind.startswith("junction"):
+        layout, junction = sample_junction(rng, config.road, config.junction, kind)
+        junction_map = build_junction_map(layout, junction, placement, rng, config.road)
+        road_map = junction_map.road_map
+        plan = sample_signals(rng, junction_map, config.junction)
+        # World decisions (ego speed cap, who crosses, who waits) use the world's own 4 s; the frame shows its own.
+        world_signals = plan.at(np.arange(NUM_SCORING_FRAMES) * FRAME_INTERVAL_S, config.junction)
+        signals = plan.at(frame_times_s, config.junction)
+        road_map = dataclasses.replace(
+            road_map,
+            lanes=dataclasses.replace(
+                road_map.lanes, has_traffic_light=np.isin(road_map.lanes.lane_ids, plan.lit_lane_ids)
+            ),
+        )
+    else:
+        layout = sample_road_layout(rng, config.road, kind)
+        road_map = build_road_map(layout, placement, rng, config.road)
+        carpark = sample_carpark(rng, layout, config.road)
+        if carpark is not None:
+            road_map = add_carpark(road_map, carpark, placement, rng, config.road)
 
     # 2. Ego start and traffic (road frame).
-    ego = sample_ego_start(rng, layout, config.ego, vehicle)
-    frame_times_s = np.arange(NUM_SCORING_FRAMES) * FRAME_INTERVAL_S
-    tracks = sample_agents(rng, layout, ego, config.agents, vehicle, frame_times_s)
+    ego_config = config.ego
+    if junction is not None:
+        far, near = config.junction.approach_distance_m
+        stop = junction.x0_m - vehicle.front_length_m
+        ego_config = dataclasses.replace(ego_config, rear_axle_s_m=(stop - near, stop - far))
+        if world_signals is not None and world_signals.late_stop:
+            c = config.junction
+            ego_config = dataclasses.replace(
+                ego_config,
+                rear_axle_s_m=(stop - c.late_stop_distance_m[1], stop - c.late_stop_distance_m[0]),
+                speed_mps=c.late_stop_speed_mps,
+                stationary_probability=0.0,
+            )
+    ego = sample_ego_start(rng, layout, ego_config, vehicle)
+    if junction is not None and signals is not None:
+        ego = cap_for_stop_line(ego, junction.x0_m - vehicle.front_length_m, world_signals, config.junction)
+    world_ego = ego
+    if request.ego_start is not None:
+        ego = request.ego_start
+    elif request.time_shift_s != 0.0:
+        ego = shift_ego_start(world_ego, layout, request.time_shift_s)
+    tracks = sample_agents(
+        rng,
+        layout,
+        world_ego,
+        config.agents,
+        vehicle,
+        grid_times_s,
+        junction,
+        None if world_signals is None else world_signals.ego_green,
+        None if world_signals is None else world_signals.cross_green,
+        config.junction,
+        world_frames,
+    )
+    world_tracks = slice_frames(tracks, np.flatnonzero(world_frames))
+    tracks = slice_frames(tracks, frame_columns)
     agent_tokens = [_token(rng) for _ in range(tracks.num_agents)]
 
     # 3. Ego history, human future (IDM lane follower) and the reference built from it.
     initial, past = ego_history(layout, placement, ego, config.ego, vehicle, time_us)
-    ell, _ = simulate_follower(layout, ego, tracks, config.ego, vehicle, FRAME_INTERVAL_S)
+    obstacles = tracks
+    violation = None
+    no_go = None if junction is None else (junction.x0_m, junction.x1_m)
+    manoeuvre = plan_manoeuvre(rng, layout, world_ego, world_tracks, config.manoeuvre, vehicle, no_go)
+    if manoeuvre is not None:
+        obstacles = without_tracks(obstacles, manoeuvre.ignored_tracks)
+    if junction is not None and signals is not None:
+        blocker, violation = stop_line_blocker(
+            rng, layout, ego, junction, signals, vehicle, config.junction, frame_times_s
+        )
+        obstacles = concat_tracks(obstacles, blocker)
+    ell, speed = simulate_follower(layout, ego, obstacles, config.ego, vehicle, FRAME_INTERVAL_S)
     step = round(TRAJECTORY_INTERVAL_S / FRAME_INTERVAL_S)
     pose_frames = step * np.arange(1, NUM_TRAJECTORY_POSES + 1)
-    human_future = human_future_poses(layout, placement, ego, initial, ell, pose_frames, config.ego)
+    human_future = human_future_poses(layout, placement, ego, initial, ell, pose_frames, config.ego, manoeuvre)
     reference = poses_to_ego_states(initial, human_future, TRAJECTORY_INTERVAL_S)
 
     # 4. Global tracks and past detections.
-    frame_time_us = time_us + FRAME_INTERVAL_US * np.arange(NUM_SCORING_FRAMES, dtype=np.int64)
     agents = to_agent_tracks(tracks, layout.line, placement, agent_tokens, frame_time_us)
     past_agents = past_agent_tracks(agents, np.asarray(PAST_AGENT_OFFSETS_S), time_us)
-    lights = TrafficLights(
-        str_array([]), frame_time_us.copy(), np.zeros((0, NUM_SCORING_FRAMES), dtype=np.int8)
-    )
+    if signals is None:
+        lights = TrafficLights(
+            str_array([]), frame_time_us.copy(), np.zeros((0, NUM_SCORING_FRAMES), dtype=np.int8)
+        )
+    else:
+        lights = TrafficLights(signals.lane_connector_ids, frame_time_us.copy(), signals.status)
 
     inputs = SceneInputs(
         token=token,
@@ -135,23 +279,98 @@ def generate_scene(seed: int, index: int, split: str, config: SynthConfig = DEFA
     roles = list(dict.fromkeys(tracks.roles.tolist()))
     tags = tuple(
         _layout_tags(layout)
+        + _placement_tags(placement)
+        + _map_tags(road_map)
         + roles
+        + ([f"signal_{signals.pattern}"] if signals is not None else [])
+        + ([f"human_violation_{violation}"] if violation else [])
+        + ([f"human_{manoeuvre.kind}"] if manoeuvre is not None else [])
         + (["ego_stationary"] if ego.speed_mps == 0.0 else [])
         + (["nonzero_initial_steering"] if initial.states[0, StateIndex.STEERING_ANGLE] != 0.0 else [])
     )
-    curve = f", radius {layout.curve_radius_m:.0f} m" if kind == "curve" else ""
+    curve = f", radius {layout.curve_radius_m:.0f} m" if kind in ("curve", "s_curve") else ""
     description = (
         f"{kind} road{curve}, {layout.num_forward_lanes} lane(s) forward / {layout.num_oncoming_lanes} oncoming, "
         f"lane width {layout.lane_width_m:.2f} m; ego in lane {ego.lane_index} at {ego.speed_mps:.1f} m/s; "
         f"agents: {', '.join(roles) if roles else 'none'}"
     )
-    return Scene(
-        identity=SceneIdentity(token=token, log_name=log_name, timestamp_us=time_us, split=split, kind=kind),
+    identity = SceneIdentity(
+        token=token,
+        log_name=log_name,
+        timestamp_us=time_us,
+        split=split,
+        kind=kind,
+        previous_token=request.previous_token,
+        stage=request.stage,
+        parent_token=request.parent_token,
+    )
+    scene = Scene(
+        identity=identity,
         inputs=inputs,
         provenance=Provenance(
             source="synthetic", generator=GENERATOR_NAME, seed=seed, tags=tags, description=description
         ),
     )
+    return scene, FrameEnd(float(ell[-1]), float(speed[-1]), ego)
+
+
+def _stage_two_start(seed: int, index: int, k: int, end: FrameEnd, layout_line: object, config: SynthConfig) -> EgoStart:
+    """A perturbed ego start near the stage-1 human's end point (NavSim navhard_two_stage style)."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, index, 2, k]))
+    c = config.two_stage
+    ell = end.ell_m + float(rng.normal(0.0, c.along_sigma_m))
+    speed = max(0.0, end.speed_mps * float(rng.uniform(*c.speed_factor)))
+    lateral = float(np.clip(rng.normal(0.0, c.lateral_sigma_m), -c.lateral_max_m, c.lateral_max_m))
+    heading = float(np.clip(rng.normal(0.0, c.heading_sigma_rad), -c.heading_max_rad, c.heading_max_rad))
+    s = float(s_at_lane_length(layout_line, np.float64(ell), end.ego.lane_offset_m))
+    return dataclasses.replace(
+        end.ego, s_m=s, speed_mps=speed, acceleration_mps2=0.0, lateral_offset_m=lateral, heading_error_rad=heading
+    )
+
+
+def group_size(split: str, two_stage: int) -> int:
+    """Rows per scene group: [previous,] current [, stage-2 x k] (a previous frame for the test split)."""
+    return (2 if split == "test" else 1) + two_stage
+
+
+def generate_group(
+    seed: int, index: int, split: str, config: SynthConfig = DEFAULT_CONFIG, two_stage: int = 0
+) -> list[Scene]:
+    """The fixed rows of scene ``index``: for the test split its previous frame (0.5 s earlier, same world and log)
+    first; then the frame itself (``stage=1`` when ``two_stage`` > 0); then ``two_stage`` stage-2 frames starting
+    4 s later from perturbed states near the human's end point (``parent_token`` = the stage-1 token)."""
+    rows: list[Scene] = []
+    previous = None
+    if split == "test":
+        previous, _ = build_frame(seed, index, split, config, FrameRequest(-0.5, token_key=(1,)))
+        rows.append(previous)
+    stage = 1 if two_stage else None
+    current, end = build_frame(
+        seed, index, split, config, FrameRequest(previous_token=previous.token if previous else None, stage=stage)
+    )
+    rows.append(current)
+    if two_stage:
+        layout_line = _world_line(seed, index, config)
+        for k in range(two_stage):
+            start = _stage_two_start(seed, index, k, end, layout_line, config)
+            request = FrameRequest(
+                config.two_stage.time_offset_s, start, (2, k), stage=2, parent_token=current.token
+            )
+            rows.append(build_frame(seed, index, split, config, request)[0])
+    return rows
+
+
+def _world_line(seed: int, index: int, config: SynthConfig) -> object:
+    """The reference line of world ``(seed, index)`` (rebuilt from the same draws)."""
+    rng = scene_rng(seed, index)
+    _token(rng)
+    _placement(rng, config.placement)
+    _time_and_log(rng, config.placement)
+    weights = np.asarray(config.road.kind_weights, dtype=np.float64)
+    kind = config.road.kinds[int(rng.choice(len(weights), p=weights / weights.sum()))]
+    if kind.startswith("junction"):
+        return sample_junction(rng, config.road, config.junction, kind)[0].line
+    return sample_road_layout(rng, config.road, kind).line
 
 
 def generate_scenes(

@@ -112,16 +112,23 @@ def wrap_heading(angle: FloatArray) -> FloatArray:
 
 @dataclass(frozen=True)
 class Placement:
-    """Rigid transform local -> global: rotate by ``rotation_rad`` about the local origin, then add ``origin_xy_m``."""
+    """Transform local -> global: mirror ``y`` if ``mirrored`` (right-hand traffic becomes left-hand), rotate by
+    ``rotation_rad`` about the local origin, then add ``origin_xy_m``."""
 
     rotation_rad: float
     origin_x_m: float
     origin_y_m: float
+    mirrored: bool = False
+
+    @property
+    def handedness(self) -> float:
+        """+1, or -1 when mirrored (the sign of every left/right quantity: curvature, yaw rate, steering)."""
+        return -1.0 if self.mirrored else 1.0
 
     def points(self, xy: FloatArray) -> FloatArray:
         """Local points ``[..., 2]`` -> global [..., 2] (elementwise, so equal inputs give bit-equal outputs)."""
         c, s = np.cos(self.rotation_rad), np.sin(self.rotation_rad)
-        x, y = xy[..., 0], xy[..., 1]
+        x, y = xy[..., 0], xy[..., 1] * self.handedness
         out = np.empty(xy.shape)
         out[..., 0] = (c * x - s * y) + self.origin_x_m
         out[..., 1] = (s * x + c * y) + self.origin_y_m
@@ -130,7 +137,7 @@ class Placement:
     def vectors(self, vxy: FloatArray) -> FloatArray:
         """Local vectors ``[..., 2]`` -> global [..., 2] (rotation only)."""
         c, s = np.cos(self.rotation_rad), np.sin(self.rotation_rad)
-        x, y = vxy[..., 0], vxy[..., 1]
+        x, y = vxy[..., 0], vxy[..., 1] * self.handedness
         out = np.empty(vxy.shape)
         out[..., 0] = c * x - s * y
         out[..., 1] = s * x + c * y
@@ -138,7 +145,7 @@ class Placement:
 
     def headings(self, heading: FloatArray) -> FloatArray:
         """Local headings ``[...]`` -> global, wrapped to (-pi, pi]."""
-        return wrap_heading(heading + self.rotation_rad)
+        return wrap_heading(self.handedness * heading + self.rotation_rad)
 
 
 def polyline_headings(xy: FloatArray, offsets: np.ndarray) -> FloatArray:

@@ -43,6 +43,8 @@ class RoadLayout:
     block_bounds_s_m: FloatArray
     speed_limit_mps: float
     curve_radius_m: float
+    #: Non-drivable gap between the forward and the oncoming roadblocks [m].
+    median_m: float = 0.0
 
     @property
     def connector_bounds_s_m(self) -> FloatArray:
@@ -57,7 +59,9 @@ class RoadLayout:
     @property
     def left_edge_m(self) -> float:
         """Offset of the far curb [m] (0 without oncoming lanes)."""
-        return self.num_oncoming_lanes * self.lane_width_m
+        if not self.num_oncoming_lanes:
+            return 0.0
+        return self.median_m + self.num_oncoming_lanes * self.lane_width_m
 
     def forward_lane_offset_m(self, lane_index: int) -> float:
         """Centre offset of forward lane ``lane_index`` (0 = innermost) [m]."""
@@ -65,7 +69,7 @@ class RoadLayout:
 
     def oncoming_lane_offset_m(self, lane_index: int) -> float:
         """Centre offset of oncoming lane ``lane_index`` (0 = innermost) [m]."""
-        return (lane_index + 0.5) * self.lane_width_m
+        return self.median_m + (lane_index + 0.5) * self.lane_width_m
 
     def lane_curvature_1pm(self, s: FloatArray, d: float) -> FloatArray:
         """Curvature of the parallel at offset ``d`` at ``s [...]`` -> [...] [1/m] (``k / (1 - k d)``)."""
@@ -93,6 +97,20 @@ def sample_road_layout(rng: np.random.Generator, config: RoadConfig, kind: str) 
         lead_in = float(rng.uniform(*config.curve_lead_in_m))
         arc = min(float(rng.uniform(*config.curve_angle_rad)) * radius, length - lead_in)
         line = reference_line([lead_in, arc, length - lead_in - arc], [0.0, direction / radius, 0.0])
+    elif kind == "s_curve":
+        direction = 1.0 if rng.random() < 0.5 else -1.0
+        inner_extent = max(num_oncoming, num_forward) * width
+        radius = float(
+            rng.uniform(
+                max(config.s_curve_radius_m[0], inner_extent + config.min_edge_radius_m),
+                config.s_curve_radius_m[1],
+            )
+        )
+        lead_in = float(rng.uniform(*config.curve_lead_in_m))
+        arc = min(float(rng.uniform(*config.s_curve_angle_rad)) * radius, (length - lead_in) / 2.0)
+        line = reference_line(
+            [lead_in, arc, arc, length - lead_in - 2.0 * arc], [0.0, direction / radius, -direction / radius, 0.0]
+        )
     else:
         raise ValueError(f"unknown road kind {kind!r}")
     num_blocks = int(rng.integers(config.roadblocks[0], config.roadblocks[1] + 1))
@@ -108,7 +126,9 @@ def sample_road_layout(rng: np.random.Generator, config: RoadConfig, kind: str) 
         if missing
         else float(config.speed_limits_mps[int(rng.integers(len(config.speed_limits_mps)))])
     )
-    return RoadLayout(kind, line, width, num_forward, num_oncoming, bounds, limit, radius)
+    median_draw, median_width = rng.random(), float(rng.uniform(*config.median_m))
+    median = median_width if num_oncoming and median_draw < config.median_probability else 0.0
+    return RoadLayout(kind, line, width, num_forward, num_oncoming, bounds, limit, radius, median)
 
 
 @dataclass(frozen=True)
@@ -190,27 +210,33 @@ def build_road_map(
     extra = np.concatenate([conn_bounds[:, :1] - margin, conn_bounds[:, 1:] + margin], axis=1).ravel()
     s_elements, first = _ranges(element_bounds[:, 0], element_bounds[:, 1], counts)
     s = np.concatenate([s_elements, extra])
-    edges = road_points(line, s, w * np.arange(-nf, no + 1, dtype=np.float64))
+    # Edge offsets: forward edges k = -nf .. 0 at k w, oncoming edges k = 1 .. no at median + k w, and last the
+    # oncoming roadblock's inner edge at the median (index -1; the same as k = 0 without a median).
+    median = layout.median_m
+    offsets = w * np.arange(-nf, no + 1, dtype=np.float64)
+    offsets[nf + 1 :] += median
+    edges = road_points(line, s, np.append(offsets, median))
 
     def ring(e: int, inner: int, outer: int) -> FloatArray:
         sl = slice(first[e], first[e] + counts[e])
-        return np.concatenate([edges[inner + nf, sl], edges[outer + nf, sl][::-1]])
+        return np.concatenate([edges[inner, sl], edges[outer, sl][::-1]])
 
     def intersection_ring(j: int) -> FloatArray:
         e, before, after = 2 * j + 1, s_elements.shape[0] + 2 * j, s_elements.shape[0] + 2 * j + 1
         sl = slice(first[e], first[e] + counts[e])
         right = np.concatenate([edges[0, before : before + 1], edges[0, sl], edges[0, after : after + 1]])
-        left = np.concatenate([edges[-1, before : before + 1], edges[-1, sl], edges[-1, after : after + 1]])
+        top = nf + no
+        left = np.concatenate([edges[top, before : before + 1], edges[top, sl], edges[top, after : after + 1]])
         return np.concatenate([right, left[::-1]])
 
     def lane_edges(side: str, i: int) -> tuple[int, int]:
-        return (-i, -i - 1) if side == "forward" else (i, i + 1)
+        return (nf - i, nf - i - 1) if side == "forward" else (nf + i if i else -1, nf + i + 1)
 
     def block_edges(side: str) -> tuple[int, int]:
-        return (0, -nf) if side == "forward" else (0, no)
+        return (nf, 0) if side == "forward" else (-1, nf + no)
 
     # 2. Baselines of every lane track over all elements, in one evaluation (~spacing along each parallel).
-    track_d = np.array([-(i + 0.5) * w for i in range(nf)] + [(j + 0.5) * w for j in range(no)])
+    track_d = np.array([-(i + 0.5) * w for i in range(nf)] + [median + (j + 0.5) * w for j in range(no)])
     ell_edges = lane_length(
         line, np.concatenate([element_bounds[:, 0], element_bounds[-1:, 1]])[None, :], track_d[:, None]
     )
@@ -319,4 +345,50 @@ def route_for_lane(road_map: RoadMap, lane_index: int) -> Route:
         roadblock_ids=road_map.forward_element_ids.copy(),
         lane_ids=lanes.lane_ids[road_map.forward_lanes.reshape(-1)],
         centerline=centerline,
+    )
+
+
+def sample_carpark(rng: np.random.Generator, layout: RoadLayout, config: RoadConfig) -> FloatArray | None:
+    """Maybe a car park beside the forward curb (straight roads): touching the curb, or behind a non-drivable curb
+    strip with a driveway across it -> local ring [n, 2], or None. Fixed number of draws."""
+    u, gap_u, a_u, len_u, depth_u, drive_u = rng.random(6)
+    if layout.kind != "straight" or u >= config.carpark_probability:
+        return None
+    e = layout.right_edge_m
+    gap = 0.0 if gap_u < config.carpark_touching_probability else config.carpark_gap_m[0] + gap_u * (
+        config.carpark_gap_m[1] - config.carpark_gap_m[0]
+    )
+    a = config.carpark_start_s_m[0] + a_u * (config.carpark_start_s_m[1] - config.carpark_start_s_m[0])
+    b = a + config.carpark_length_m[0] + len_u * (config.carpark_length_m[1] - config.carpark_length_m[0])
+    depth = config.carpark_depth_m[0] + depth_u * (config.carpark_depth_m[1] - config.carpark_depth_m[0])
+    far, near = e - gap - depth, e - gap
+    if gap == 0.0:
+        sd = [(a, far), (b, far), (b, near), (a, near)]
+    else:
+        width = config.driveway_width_m
+        c = a + drive_u * (b - a - width)
+        sd = [(a, far), (b, far), (b, near), (c + width, near), (c + width, e), (c, e), (c, near), (a, near)]
+    pts = np.asarray(sd, dtype=np.float64)
+    return road_point_pairs(layout.line, pts[:, 0], pts[:, 1])
+
+
+def add_carpark(
+    road_map: RoadMap, ring: FloatArray, placement: Placement, rng: np.random.Generator, config: RoadConfig
+) -> RoadMap:
+    """``road_map`` with a CARPARK_AREA (local ``ring``) after the INTERSECTIONs, before the roadblock connectors."""
+    m = road_map.map
+    taken = set(m.tokens.tolist())
+    token = next(t for t in iter(lambda: str(int(rng.integers(*config.map_id_range))), None) if t not in taken)
+    at = int(np.flatnonzero(m.layers == "ROADBLOCK_CONNECTOR")[0]) if np.any(m.layers == "ROADBLOCK_CONNECTOR") else m.tokens.shape[0]
+    rings = [m.polygons.exterior(k) for k in range(m.tokens.shape[0])]
+    rings.insert(at, placement.points(ring))
+    tokens = m.tokens.tolist()
+    tokens.insert(at, token)
+    layers = m.layers.tolist()
+    layers.insert(at, "CARPARK_AREA")
+    return RoadMap(
+        MapPolygons(str_array(tokens), str_array(layers), Polygons.from_exteriors(rings)),
+        road_map.lanes,
+        road_map.forward_element_ids,
+        road_map.forward_lanes,
     )

@@ -24,7 +24,7 @@ STATIC_TYPES: frozenset[str] = frozenset({"TRAFFIC_CONE", "BARRIER", "CZONE_SIGN
 @dataclass(frozen=True)
 class RoadFrameTracks:
     """Objects over T frames in the road frame. ``s_m, d_m: [A, T]`` box centre; ``ds_dt_mps, dd_dt_mps: [A, T]``
-    its rates; ``rel_heading_rad: [A]`` box heading relative to the reference line; ``size_m: [A, 3]`` (length,
+    its rates; ``rel_heading_rad: [A, T]`` box heading relative to the reference line; ``size_m: [A, 3]`` (length,
     width, height); ``types, roles: [A] str``; ``valid: [A, T] bool``."""
 
     s_m: FloatArray
@@ -43,14 +43,39 @@ class RoadFrameTracks:
         return int(self.s_m.shape[0])
 
     def lateral_half_extent_m(self) -> FloatArray:
-        """Half extent across the road of each box: [A] [m]."""
+        """Half extent across the road of each box: [A, T] [m]."""
         c, s = np.abs(np.cos(self.rel_heading_rad)), np.abs(np.sin(self.rel_heading_rad))
-        return s * self.size_m[:, 0] / 2.0 + c * self.size_m[:, 1] / 2.0
+        return s * self.size_m[:, :1] / 2.0 + c * self.size_m[:, 1:2] / 2.0
 
     def longitudinal_half_extent_m(self) -> FloatArray:
-        """Half extent along the road of each box: [A] [m]."""
+        """Half extent along the road of each box: [A, T] [m]."""
         c, s = np.abs(np.cos(self.rel_heading_rad)), np.abs(np.sin(self.rel_heading_rad))
-        return c * self.size_m[:, 0] / 2.0 + s * self.size_m[:, 1] / 2.0
+        return c * self.size_m[:, :1] / 2.0 + s * self.size_m[:, 1:2] / 2.0
+
+
+def concat_tracks(a: RoadFrameTracks, b: RoadFrameTracks) -> RoadFrameTracks:
+    """Objects of ``a`` then those of ``b`` (same frames)."""
+    return RoadFrameTracks(
+        *(
+            np.concatenate([getattr(a, name), getattr(b, name)])
+            for name in (
+                "s_m", "d_m", "ds_dt_mps", "dd_dt_mps", "rel_heading_rad", "size_m", "types", "roles", "valid"
+            )
+        )
+    )
+
+
+def slice_frames(tracks: RoadFrameTracks, columns: np.ndarray) -> RoadFrameTracks:
+    """``tracks`` at frame ``columns`` only (every per-frame array sliced along T)."""
+    if tracks.num_agents and columns.shape[0] == tracks.s_m.shape[1] and np.array_equal(columns, np.arange(columns.shape[0])):
+        return tracks
+    per_frame = ("s_m", "d_m", "ds_dt_mps", "dd_dt_mps", "rel_heading_rad", "valid")
+    return RoadFrameTracks(
+        **{
+            name: (getattr(tracks, name)[:, columns] if name in per_frame else getattr(tracks, name))
+            for name in ("s_m", "d_m", "ds_dt_mps", "dd_dt_mps", "rel_heading_rad", "size_m", "types", "roles", "valid")
+        }
+    )
 
 
 def to_agent_tracks(
@@ -68,7 +93,7 @@ def to_agent_tracks(
         along = (1.0 - curvature_at(line, tracks.s_m) * d) * tracks.ds_dt_mps
         vel = np.stack([along * tx - tracks.dd_dt_mps * ty, along * ty + tracks.dd_dt_mps * tx], axis=-1)
         states[..., AgentIndex.X : AgentIndex.Y + 1] = placement.points(xy)
-        states[..., AgentIndex.HEADING] = placement.headings(theta + tracks.rel_heading_rad[:, None])
+        states[..., AgentIndex.HEADING] = placement.headings(theta + tracks.rel_heading_rad)
         states[..., AgentIndex.VELOCITY_X : AgentIndex.VELOCITY_Y + 1] = placement.vectors(vel)
         states[..., AgentIndex.LENGTH : AgentIndex.HEIGHT + 1] = tracks.size_m[:, None, :]
         states[~tracks.valid] = 0.0

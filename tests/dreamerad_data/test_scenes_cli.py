@@ -101,3 +101,61 @@ def test_killed_synth_resumes_to_exactly_n_scenes_without_duplicates(tmp_path):
     tokens = [s.token for s in read_scenes(out)]
     assert len(tokens) == n == len(set(tokens))
     assert _shard_bytes(out) == _shard_bytes(reference.out)
+
+
+def test_test_split_rows_pair_each_frame_with_its_previous_frame(tmp_path):
+    synth(6, 5, "test", tmp_path / "t", shard_size=4, progress=False)
+    rows = list(read_scenes(tmp_path / "t"))
+    assert len(rows) == 6
+    for previous, current in zip(rows[0::2], rows[1::2]):
+        assert current.identity.previous_token == previous.token and previous.identity.previous_token is None
+        assert current.identity.log_name == previous.identity.log_name
+        assert current.identity.timestamp_us - previous.identity.timestamp_us == 500_000
+        # the same world: identical map, agents 0.5 s apart
+        assert current.inputs.map.tokens.tolist() == previous.inputs.map.tokens.tolist()
+        assert current.inputs.agents.tokens.tolist() == previous.inputs.agents.tokens.tolist()
+        # the previous frame's ego is the current past 0.5 s back
+        assert abs(previous.inputs.initial_state[:2] - current.inputs.past.states[-2, :2]).max() < 1e-6
+
+
+def test_two_stage_rows_link_stage_two_to_stage_one(tmp_path):
+    result = synth(9, 2, "val", tmp_path / "s", shard_size=4, progress=False, two_stage=2)
+    rows = list(read_scenes(result.out))
+    assert [r.identity.stage for r in rows] == [1, 2, 2] * 3
+    for k in range(3):
+        first, *seconds = rows[3 * k : 3 * k + 3]
+        assert all(s.identity.parent_token == first.token for s in seconds)
+        assert all(s.identity.timestamp_us == first.identity.timestamp_us + 4_000_000 for s in seconds)
+        assert len({s.token for s in seconds}) == 2 and first.token not in {s.token for s in seconds}
+    lines = _cli("scenes", "info", "--scenes", str(result.out), "--score-human", "3").stdout.strip().splitlines()
+    assert lines[-1] == "scenes: 9" and "stage: 1=3, 2=6" in lines
+    assert any(line.startswith("human pass rate (3 scored)") for line in lines)
+
+
+def test_killed_grouped_synth_resumes_inside_a_group(tmp_path):
+    n, size = 40, 7  # groups of 4 rows (previous, stage 1, 2 x stage 2); 7 is no multiple of 4
+    args = ["--n", str(n), "--seed", "13", "--split", "test", "--shard-size", str(size), "--two-stage", "2"]
+    reference = synth(n, 13, "test", tmp_path / "ref", shard_size=size, progress=False, two_stage=2)
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dreamerad", "scenes", "synth", *args, "--out", str(out)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        manifest_path = out / "manifest.json"
+        if manifest_path.exists():
+            try:
+                if len(json.loads(manifest_path.read_text())["shards"]) >= 1:
+                    break
+            except (json.JSONDecodeError, KeyError):
+                pass
+        time.sleep(0.005)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["complete"] is False and 0 < manifest["total_rows"] < n
+    _cli("scenes", "synth", *args, "--out", str(out), "--resume")
+    tokens = [s.token for s in read_scenes(out)]
+    assert len(tokens) == n == len(set(tokens))
+    assert _shard_bytes(out) == _shard_bytes(reference.out)

@@ -102,12 +102,25 @@ def test_both_road_kinds_and_main_roles_occur(scenes):
         "parked",
         "crossing_pedestrian",
         "sidewalk_pedestrian",
+        "s_curve",
+        "junction4",
+        "junction3",
+        "cross_traffic",
+        "cross_waiting",
+        "left_hand_traffic",
+        "human_violation_late_stop",
+        "human_violation_yellow_run",
+        "human_lane_change",
+        "cut_in",
+        "cyclist",
+        "carpark",
+        "turning",
     ):
         assert tag in tags, tag
 
 
 def test_map_polygons_follow_the_drivable_map_order(scenes):
-    order = ["ROADBLOCK", "LANE", "LANE_CONNECTOR", "INTERSECTION", "ROADBLOCK_CONNECTOR"]
+    order = ["ROADBLOCK", "LANE", "LANE_CONNECTOR", "INTERSECTION", "CARPARK_AREA", "ROADBLOCK_CONNECTOR"]
     for scene in scenes:
         rank = [order.index(layer) for layer in scene.inputs.map.layers.tolist()]
         assert rank == sorted(rank)
@@ -226,7 +239,7 @@ def test_agent_velocity_matches_its_motion(scenes):
             continue
         finite_diff = np.diff(states[:, :, :2], axis=1) / 0.1
         mean_velocity = 0.5 * (states[:, 1:, 3:5] + states[:, :-1, 3:5])
-        np.testing.assert_allclose(finite_diff, mean_velocity, atol=0.05)
+        np.testing.assert_allclose(finite_diff, mean_velocity, atol=0.1)  # chords at S-curve inflections
 
 
 def test_past_agents_move_back_along_their_velocity(scenes):
@@ -262,10 +275,40 @@ def test_human_future_never_overlaps_a_vehicle_or_static_object(scenes):
     assert stopped_leads > 0
 
 
+def _human_overlaps(scene) -> bool:
+    inp, vehicle = scene.inputs, scene.inputs.vehicle
+    poses = ego_to_global(inp.initial_state[:3], inp.human_future)
+    agents = inp.agents
+    keep = agents.types != "PEDESTRIAN"
+    for k, (x, y, h) in enumerate(poses):
+        frame = 5 * (k + 1)
+        cx, cy = x + vehicle.rear_axle_to_center_m * np.cos(h), y + vehicle.rear_axle_to_center_m * np.sin(h)
+        ego = _box(cx, cy, h, vehicle.length_m, vehicle.width_m)
+        for a in np.flatnonzero(keep & agents.valid[:, frame]):
+            st = agents.states[a, frame]
+            if ego.intersects(_box(st[0], st[1], st[2], st[AgentIndex.LENGTH], st[AgentIndex.WIDTH])):
+                return True
+    return False
+
+
+def test_overtaking_humans_leave_their_lane_and_touch_nothing():
+    found = 0
+    for scene in generate_scenes(SEED, 0, 600, "train"):
+        if "human_overtake" not in scene.provenance.tags:
+            continue
+        found += 1
+        assert not _human_overlaps(scene), scene.token
+        inp = scene.inputs
+        poses = ego_to_global(inp.initial_state[:3], inp.human_future)
+        line = shapely.LineString(inp.route.centerline[:, :2])
+        assert line.distance(shapely.points(poses[:, :2])).max() > 0.3, scene.token
+    assert found >= 3
+
+
 def test_human_future_stays_behind_a_stopped_lead_on_the_route_centerline(scenes):
     found = 0
     for scene in scenes:
-        if "stopped_vehicle" not in scene.provenance.tags:
+        if "stopped_vehicle" not in scene.provenance.tags or "human_overtake" in scene.provenance.tags:
             continue
         inp = scene.inputs
         agents = inp.agents
@@ -285,14 +328,58 @@ def test_human_future_stays_behind_a_stopped_lead_on_the_route_centerline(scenes
     assert found > 0
 
 
-def test_traffic_lights_are_empty_over_the_scoring_frames(scenes):
-    for scene in scenes[:10]:
-        lights = scene.inputs.traffic_lights
-        assert lights.status.shape == (0, 41)
+def test_traffic_lights_cover_junction_connectors_and_change_within_the_horizon(scenes):
+    states = set()
+    changing = 0
+    for scene in scenes:
+        lights, lanes = scene.inputs.traffic_lights, scene.inputs.lanes
         np.testing.assert_array_equal(lights.time_us, scene.inputs.agents.time_us)
+        if not scene.identity.kind.startswith("junction"):
+            assert lights.status.shape == (0, 41)
+            continue
+        lit = np.isin(lanes.lane_ids, lights.lane_connector_ids)
+        assert lit.sum() == lights.lane_connector_ids.shape[0]
+        assert np.all(lanes.kinds[lit] == "LANE_CONNECTOR")
+        np.testing.assert_array_equal(lanes.has_traffic_light, lit)
+        states.update(np.unique(lights.status).tolist())
+        changing += bool(lights.status.size and np.any(lights.status[:, 1:] != lights.status[:, :-1]))
+    assert states == {0, 1, 2} and changing >= 10
+
+
+def test_junction_turn_connectors_lead_off_the_ego_road(scenes):
+    turns = 0
+    for scene in scenes:
+        if not scene.identity.kind.startswith("junction"):
+            continue
+        lanes = scene.inputs.lanes
+        for i in np.flatnonzero(lanes.kinds == "LANE_CONNECTOR"):
+            base = lanes.baseline(int(i))
+            turn = np.angle(np.exp(1j * (base[-1, 2] - base[0, 2])))
+            turns += abs(abs(turn) - np.pi / 2) < 0.2
+    assert turns > 50
 
 
 def test_scenes_are_placed_in_a_utm_like_frame(scenes):
     xy = np.array([s.inputs.initial_state[:2] for s in scenes])
     assert np.all(np.abs(xy[:, 0] - 664_000.0) < 3_400.0) and np.all(np.abs(xy[:, 1] - 3_997_000.0) < 3_400.0)
     assert xy[:, 0].std() > 500.0
+
+
+def test_previous_and_stage_two_frames_replay_the_same_world():
+    from dreamerad_data.synthetic import generate_group
+
+    for index in range(60):
+        previous, current, second = generate_group(SEED, index, "test", two_stage=1)
+        assert current.token == generate_scene(SEED, index, "test").token
+        assert current.identity.previous_token == previous.token and current.identity.stage == 1
+        assert second.identity.parent_token == current.token and second.identity.stage == 2
+        tokens = current.inputs.agents.tokens.tolist()
+        assert previous.inputs.agents.tokens.tolist() == tokens == second.inputs.agents.tokens.tolist()
+        assert current.inputs.map.tokens.tolist() == second.inputs.map.tokens.tolist()
+        np.testing.assert_allclose(previous.inputs.initial_state[:3], current.inputs.past.states[-2, :3], atol=1e-9)
+        np.testing.assert_allclose(
+            previous.inputs.agents.states[:, 5:], current.inputs.agents.states[:, :-5], atol=1e-8
+        )
+        np.testing.assert_array_equal(
+            previous.inputs.traffic_lights.status[:, 5:], current.inputs.traffic_lights.status[:, :-5]
+        )
