@@ -101,6 +101,17 @@ def main() -> None:
             f"{count:>5} {t1:>9.2f} {c1:>8.2f} {t8:>9.2f} {c8:>8.2f} {c8 / c1:>7.2f} {anchor:>10.0f} {anchor / t1:>8.1f}x"
         )
     print(f"ratio 256/16 at one horizon (CPU): {one[256] / one[16]:.2f}")
+    states = make_states(rec, 256)
+    cold = []
+    for _ in range(max(args.repeats // 3, 1)):
+        fresh = prepare_scene(inputs, cfg)
+        t0 = time.perf_counter()
+        score_states(fresh, states, cfg, horizons_s=(4.0,))
+        cold.append((time.perf_counter() - t0) * 1e3)
+    print(
+        f"first call on a fresh prepare_scene, 256 proposals, one horizon (builds the map's containment raster): "
+        f"{statistics.median(cold):.1f} ms wall"
+    )
 
 
 if __name__ == "__main__":

@@ -303,3 +303,9 @@ def info_cli(scenes_dir: Path, score_human: int) -> None:
 def show_cli(scenes_dir: Path, token: str) -> None:
     """A readable summary of one scene."""
     click.echo(show(scenes_dir, token))
+
+
+# ``dreamerad scenes prepare``: what NavSim's metric caching computes (PDM-Closed reference, drivable map, route).
+from dreamerad_data.commands.prepare import prepare as prepare_cli  # noqa: E402
+
+scenes.add_command(prepare_cli, "prepare")

@@ -6,7 +6,7 @@ Shape letters: ``O`` obstacles (LogReplay agents, then red-light lane connectors
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
@@ -16,8 +16,10 @@ from eval.pdm.config import DEFAULT_CONFIG, ScorerConfig
 from eval.pdm.geometry import (
     BoolArray,
     ObjectArray,
+    PolygonGrid,
     bounds_of_points,
     box_corners,
+    build_polygon_grid,
     ego_coords,
     polygons_from_corners,
 )
@@ -84,6 +86,14 @@ class DrivableMap:
     lane_in_area: (
         BoolArray  # [M] lane polygon covered by a drivable-area polygon: its interior points are drivable
     )
+    grid_cache: GridCache = field(default_factory=lambda: GridCache(), compare=False, repr=False)
+
+    def containment_grid(self, points: FloatArray) -> PolygonGrid | None:
+        """The scene's containment raster (built on first use over the bounds of ``points [N, 2]``), or None when
+        there are too few points to pay for it."""
+        if points.shape[0] < _GRID_MIN_POINTS or self.polygons.shape[0] == 0:
+            return None
+        return self.grid_cache.get(self.polygons, self.bounds, points)
 
 
 @dataclass(frozen=True)
@@ -111,6 +121,55 @@ class PreparedScene:
 #: Margin around the lane-keeping limit for the buffered pre-test [m]; far above GEOS's buffer approximation
 #: error (chords on arcs, <= 0.01 m at this radius and 16 segments per quadrant, input simplification 1 %).
 _LANE_KEEPING_BAND_MARGIN_M = 0.05
+
+#: Containment raster of the drivable map: built when one call tests at least this many points, over their bounds
+#: grown by a margin [m] (at most a square of the given size [m]), rebuilt over the union (once) when more than the
+#: given fraction of a call's points lie off it; cell size [m] and the distance [m] within which a cell counts as
+#: touching a polygon boundary (float error at map coordinates ~1e-9 m). Points off the raster are tested by GEOS.
+_GRID_MIN_POINTS = 8192
+_GRID_MAX_OFF_FRACTION = 0.02
+_GRID_MAX_BUILDS = 2
+_GRID_PAD_M = 20.0
+_GRID_MAX_SIZE_M = 400.0
+_GRID_CELL_M = 0.35
+_GRID_MARGIN_M = 1e-6
+
+
+class GridCache:
+    """Per-scene holder of a lazily built containment raster, keyed by the identity of its polygons; rebuilt over
+    the union when a call has many points off it (building it twice gives the same raster)."""
+
+    def __init__(self) -> None:
+        self._grid: PolygonGrid | None = None
+        self._polygons: tuple[object, ...] = ()
+        self._builds = 0
+
+    def get(self, polygons: ObjectArray, bounds: FloatArray, points: FloatArray) -> PolygonGrid | None:
+        """The raster of ``polygons [M]`` covering most of ``points [N, 2]`` (built over their bounds grown by a
+        margin, or None without finite points)."""
+        key = tuple(polygons.tolist())
+        same = len(key) == len(self._polygons) and all(a is b for a, b in zip(key, self._polygons))
+        finite = points[np.isfinite(points).all(axis=1)]
+        if finite.shape[0] == 0:
+            return self._grid if same else None
+        lo, hi = finite.min(axis=0), finite.max(axis=0)
+        grid = self._grid if same else None
+        if grid is not None:
+            g_lo = grid.origin
+            g_hi = grid.origin + grid.cell_m * np.array([grid.nx, grid.ny])
+            off = ((finite < g_lo) | (finite >= g_hi)).any(axis=1)
+            if off.mean() <= _GRID_MAX_OFF_FRACTION or self._builds >= _GRID_MAX_BUILDS:
+                return grid
+            lo, hi = np.minimum(lo, g_lo + _GRID_PAD_M), np.maximum(hi, g_hi - _GRID_PAD_M)
+        center = 0.5 * (lo + hi)
+        half = np.minimum(0.5 * (hi - lo) + _GRID_PAD_M, _GRID_MAX_SIZE_M / 2)
+        self._grid = build_polygon_grid(
+            polygons, bounds, center - half, center + half, _GRID_CELL_M, _GRID_MARGIN_M
+        )
+        self._polygons = key
+        self._builds = self._builds + 1 if same else 1
+        return self._grid
+
 
 _AREA_LAYERS = ("ROADBLOCK", "INTERSECTION", "DRIVABLE_AREA", "CARPARK_AREA")
 _LANE_LAYERS = ("LANE", "LANE_CONNECTOR")

@@ -7,7 +7,14 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from eval.pdm.geometry import BBCoordsIndex, BoolArray
+from eval.pdm.geometry import (
+    BBCoordsIndex,
+    BoolArray,
+    UInt64Array,
+    grid_lookup,
+    polygon_mask,
+    resolve_unknown,
+)
 from eval.pdm.inputs import FloatArray, IntArray
 from eval.pdm.prepared import DrivableMap
 
@@ -94,9 +101,75 @@ def _first_container(
     return found
 
 
+def _any_bit(words: UInt64Array, mask: UInt64Array) -> BoolArray:
+    """``[N, W]`` bit words -> ``[N]``: some bit of ``mask [W]`` set."""
+    if words.shape[-1] == 1:
+        return (words[:, 0] & mask[0]) != 0
+    return ((words & mask) != 0).any(axis=-1)
+
+
+def _per_pose(words: UInt64Array, op: np.ufunc) -> UInt64Array:
+    """Corner words ``[4 Q, W]`` combined over each pose's four corners with ``op`` -> ``[Q, W]``."""
+    w = words.reshape(-1, 4, words.shape[-1])
+    return op(op(w[:, 0], w[:, 1]), op(w[:, 2], w[:, 3]))
+
+
 def compute_ego_areas(drivable_map: DrivableMap, coords: FloatArray, rear_axle_xy: FloatArray) -> EgoAreas:
-    """Ego areas of ``coords [P, T, 5, 2]`` (BBCoordsIndex) and ``rear_axle_xy [P, T, 2]`` (sparse, same flags as
-    ``area_flags`` on the dense containment table)."""
+    """Ego areas of ``coords [P, T, 5, 2]`` (BBCoordsIndex) and ``rear_axle_xy [P, T, 2]`` (same flags as
+    ``area_flags`` on the dense containment table; the map's containment grid decides all but the points near a
+    polygon boundary, which GEOS tests, skipping those whose flags are already settled)."""
+    corners = coords[:, :, : BBCoordsIndex.CENTER].reshape(-1, 2)
+    grid = drivable_map.containment_grid(corners)
+    if grid is None:
+        return _compute_ego_areas_sparse(drivable_map, coords, rear_axle_xy)
+    p, t = coords.shape[:2]
+    poses = p * t
+    m = drivable_map.polygons.shape[0]
+    polys, bounds = drivable_map.polygons, drivable_map.bounds
+    lane = polygon_mask(drivable_map.lane_idx, m)
+    area = polygon_mask(drivable_map.area_idx, m)
+    drivable_mask = area | polygon_mask(np.flatnonzero(drivable_map.lane_in_area), m)
+    route = polygon_mask(drivable_map.on_route_lane_idx, m)
+    inter = polygon_mask(drivable_map.intersection_idx, m)
+    points = np.concatenate(
+        [corners, coords[:, :, BBCoordsIndex.CENTER].reshape(-1, 2), rear_axle_xy.reshape(-1, 2)]
+    )
+    n4 = 4 * poses
+    c_in, c_unk = grid_lookup(grid, corners, lane | area)
+    o_in, o_unk = grid_lookup(grid, points[n4:], route | inter)
+    # Pass 1: lanes of the corners of poses not certainly inside one lane with all four corners; on-route lanes
+    # of centres not certainly on route; intersections of centres / rear axles not certainly inside one.
+    full = _any_bit(_per_pose(c_in, np.bitwise_and), lane)
+    pass1 = np.concatenate([c_unk & lane, o_unk])
+    pass1[:n4].reshape(poses, 4, -1)[full] = 0
+    zero = np.zeros_like(route)
+    pass1[n4:] &= ~np.where(_any_bit(o_in, route)[:, None], route, zero)
+    pass1[n4:] &= ~np.where(_any_bit(o_in, inter)[:, None], inter, zero)
+    exact = resolve_unknown(polys, bounds, points, np.concatenate([c_in, o_in]), pass1)
+    # Pass 2: drivable-area polygons of the corners not yet known drivable.
+    corner_words = exact[:n4]
+    pending = ~_any_bit(corner_words, drivable_mask)
+    unk2 = np.where(pending[:, None], c_unk & area, np.uint64(0))
+    if unk2.any():
+        corner_words = resolve_unknown(polys, bounds, corners, corner_words, unk2)
+    touched = np.bitwise_count(_per_pose(corner_words, np.bitwise_or) & lane).sum(axis=-1)
+    all_four = _any_bit(_per_pose(corner_words, np.bitwise_and), lane)
+    drivable = _any_bit(corner_words, drivable_mask).reshape(poses, 4)
+    center_words, rear_words = exact[n4 : n4 + poses], exact[n4 + poses :]
+    shape = (p, t)
+    return EgoAreas(
+        multiple_lanes=((touched > 1) & ~all_four).reshape(shape),
+        non_drivable=(~drivable.all(axis=-1)).reshape(shape),
+        oncoming=(~_any_bit(center_words, route)).reshape(shape),
+        center_in_intersection=_any_bit(center_words, inter).reshape(shape),
+        rear_axle_in_intersection=_any_bit(rear_words, inter).reshape(shape),
+    )
+
+
+def _compute_ego_areas_sparse(
+    drivable_map: DrivableMap, coords: FloatArray, rear_axle_xy: FloatArray
+) -> EgoAreas:
+    """``compute_ego_areas`` without a grid: polygon by polygon, found points skipped."""
     p, t = coords.shape[:2]
     poses = p * t
     corners_xy = coords[:, :, : BBCoordsIndex.CENTER].reshape(-1, 2)

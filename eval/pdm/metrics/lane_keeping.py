@@ -27,8 +27,10 @@ def exceeds_limit(
     """``[P, T]``: centre farther than ``limit_m`` from the centerline; exact distance only inside the band."""
     inner, outer = band
     x, y = centers[..., 0].reshape(-1), centers[..., 1].reshape(-1)
-    out = ~shapely.contains_xy(outer, x, y)
-    unsure = np.flatnonzero(~out & ~shapely.contains_xy(inner, x, y))
+    rest = np.flatnonzero(~shapely.contains_xy(inner, x, y))  # inside the inner buffer: within the limit
+    out = np.zeros(x.shape[0], dtype=bool)
+    out[rest] = ~shapely.contains_xy(outer, x[rest], y[rest])
+    unsure = rest[~out[rest]]
     if unsure.size:
         dist = shapely.distance(shapely.points(x[unsure], y[unsure]), centerline)
         out[unsure] = dist > limit_m

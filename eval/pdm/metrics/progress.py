@@ -15,6 +15,8 @@ from eval.pdm.inputs import FloatArray, IntArray
 
 #: Points whose two nearest segments are this close in squared distance [m^2] are re-projected by GEOS.
 _NEAR_TIE_M2 = 1e-6
+#: Nearest centerline vertices fetched per point; points with more vertices in their candidate ball query it all.
+_NEAREST_VERTICES = 8
 
 
 def locate_on_polyline(line: object, vertices: FloatArray, points: FloatArray) -> FloatArray:
@@ -33,11 +35,19 @@ def locate_on_polyline(line: object, vertices: FloatArray, points: FloatArray) -
         return shapely.line_locate_point(line, shapely.points(points)) if points.shape[0] else np.zeros(0)
     start = np.concatenate([[0.0], np.cumsum(seg_len)[:-1]])
     tree = cKDTree(vertices)
-    r0, _ = tree.query(points)
-    lists = tree.query_ball_point(points, r0 + seg_len.max() / 2.0 + 1e-6, return_sorted=False)
-    counts = np.array([len(v) for v in lists], dtype=np.int64)
-    vert = np.concatenate([np.asarray(v, dtype=np.int64) for v in lists])
-    pt = np.repeat(np.arange(points.shape[0]), counts)
+    k = min(_NEAREST_VERTICES, vertices.shape[0])
+    dist, near = tree.query(points, k=k)
+    dist, near = dist.reshape(points.shape[0], k), near.reshape(points.shape[0], k)
+    radius = dist[:, 0] + seg_len.max() / 2.0 + 1e-6
+    within = dist <= radius[:, None] + 1e-9  # a superset of the ball is harmless: farther segments never win
+    pt, vert = np.nonzero(within)
+    vert = near[pt, vert]
+    crowded = np.flatnonzero(within[:, -1]) if k < vertices.shape[0] else np.zeros(0, dtype=np.int64)
+    if crowded.size:  # more vertices in the ball than queried: take the whole ball
+        lists = tree.query_ball_point(points[crowded], radius[crowded], return_sorted=False)
+        counts = np.array([len(v) for v in lists], dtype=np.int64)
+        pt = np.concatenate([pt, np.repeat(crowded, counts)])
+        vert = np.concatenate([vert, np.concatenate([np.asarray(v, dtype=np.int64) for v in lists])])
     pt, seg = np.concatenate([pt, pt]), np.concatenate([vert - 1, vert])
     ok = (seg >= 0) & (seg < num_seg)
     key = np.unique(pt[ok] * num_seg + seg[ok])

@@ -20,7 +20,7 @@ from eval.pdm.metrics.direction import driving_direction_compliance, oncoming_pr
 from eval.pdm.metrics.drivable import drivable_area_compliance
 from eval.pdm.metrics.ego_areas import EgoAreas, compute_ego_areas
 from eval.pdm.metrics.lane_keeping import exceeds_limit, lane_keeping
-from eval.pdm.metrics.overlaps import box_obstacle_overlaps
+from eval.pdm.metrics.overlaps import dense_box_overlaps, quad_bounds
 from eval.pdm.metrics.progress import normalise_progress, normalise_progress_pairwise, raw_progress
 from eval.pdm.metrics.traffic_light import traffic_light_compliance
 from eval.pdm.metrics.ttc import time_to_collision, ttc_events
@@ -107,13 +107,16 @@ def horizon_frames(horizons_s: tuple[float, ...], num_frames: int, interval_s: f
 
 def compute_intermediates(prepared: PreparedScene, states: FloatArray, config: ScorerConfig) -> Intermediates:
     """Ego geometry, areas and the sparse collision tables of ``states [P, T, 11]``, built once per call."""
-    num_p, num_t = states.shape[:2]
+    num_t = states.shape[1]
     coords = ego_coords(states, prepared.vehicle)
     speeds = np.hypot(states[..., StateIndex.VELOCITY_X], states[..., StateIndex.VELOCITY_Y])
     areas = compute_ego_areas(prepared.drivable_map, coords, states[..., StateIndex.X : StateIndex.Y + 1])
-    frames = np.tile(np.arange(num_t, dtype=np.int64), num_p)
-    pairs = box_obstacle_overlaps(prepared.obstacles, coords.reshape(-1, 5, 2), frames)
-    box_events = EventTable(pairs.query // num_t, pairs.query % num_t, pairs.obstacle)
+    box_bounds = quad_bounds(coords[:, :, :4])
+    box_events = EventTable(
+        *dense_box_overlaps(
+            prepared.obstacles, coords, np.arange(num_t, dtype=np.int64), box_bounds=box_bounds
+        )
+    )
     ttc_ev, ttc_steps = ttc_events(
         prepared.obstacles,
         coords,
@@ -122,6 +125,7 @@ def compute_intermediates(prepared: PreparedScene, states: FloatArray, config: S
         config.ttc_future_frames,
         config.interval_s,
         config.ttc_stopped_speed_mps,
+        box_bounds,
     )
     centers = coords[:, :, BBCoordsIndex.CENTER]
     exceeds = exceeds_limit(

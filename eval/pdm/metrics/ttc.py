@@ -15,28 +15,8 @@ import numpy as np
 from eval.pdm.geometry import BoolArray, relative_angle
 from eval.pdm.inputs import FloatArray, IntArray
 from eval.pdm.metrics.collision import EventTable, MetricTrace, failures_over_horizons, first_event_per_pair
-from eval.pdm.metrics.overlaps import box_obstacle_overlaps, quad_bounds
+from eval.pdm.metrics.overlaps import dense_box_overlaps
 from eval.pdm.prepared import Obstacles
-
-
-def _swept_candidates(
-    obstacles: Obstacles, boxes: FloatArray, shift: FloatArray, t_idx: IntArray
-) -> BoolArray:
-    """``[Q]``: the box swept by ``shift [Q, 2]`` may meet an agent box of frames ``t .. t + k`` (broad phase)."""
-    agents = ~obstacles.is_red_light
-    if not agents.any() or t_idx.size == 0:
-        return np.zeros(t_idx.size, dtype=bool)
-    b0 = quad_bounds(boxes)
-    b1 = b0 + np.concatenate([shift, shift], axis=-1)
-    swept = np.concatenate([np.minimum(b0[:, :2], b1[:, :2]), np.maximum(b0[:, 2:], b1[:, 2:])], axis=-1)
-    win = obstacles.ttc_window_bounds[agents][:, t_idx]  # [Oa, Q, 4]; NaN never overlaps
-    hit = (
-        (swept[None, :, 0] <= win[..., 2])
-        & (win[..., 0] <= swept[None, :, 2])
-        & (swept[None, :, 1] <= win[..., 3])
-        & (win[..., 1] <= swept[None, :, 3])
-    )
-    return hit.any(axis=0)
 
 
 def ttc_events(
@@ -47,33 +27,34 @@ def ttc_events(
     future_frames: tuple[int, ...],
     interval_s: float,
     stopped_speed_mps: float,
+    box_bounds: FloatArray | None = None,
 ) -> tuple[EventTable, IntArray]:
-    """Projected-box x obstacle events ``(proposal, frame t, obstacle)`` and their projection step ``[K]``."""
+    """Projected-box x obstacle events ``(proposal, frame t, obstacle)`` and their projection step ``[K]``
+    (``box_bounds [P, T, 4]``: bounds of the ego boxes ``coords[..., :4, :]`` when already known)."""
     num_p, num_t = speeds.shape
     max_k = max(future_frames)
     n_eval = num_t - max_k  # frames t = 0 .. num_t - 1 - max_k
     if n_eval <= 0 or num_p == 0:
         empty = np.zeros(0, dtype=np.int64)
         return EventTable(empty, empty, empty), empty
-    p_idx, t_idx = np.nonzero(speeds[:, :n_eval] >= stopped_speed_mps)  # slower egos are skipped by NavSim
+    active = speeds[:, :n_eval] >= stopped_speed_mps  # slower egos are skipped by NavSim
     n_steps = len(future_frames)
-    heading, speed = headings[p_idx, t_idx], speeds[p_idx, t_idx]
-    dxy = np.stack([np.cos(heading) * speed, np.sin(heading) * speed], axis=-1)  # [Q, 2]
+    heading, speed = headings[:, :n_eval], speeds[:, :n_eval]
+    dxy = np.stack([np.cos(heading) * speed, np.sin(heading) * speed], axis=-1)  # [P, n_eval, 2]
     deltas = np.array([float(k) * interval_s for k in future_frames])
-    keep = _swept_candidates(obstacles, coords[p_idx, t_idx, :4], dxy * deltas.max(), t_idx)
-    p_idx, t_idx, dxy = p_idx[keep], t_idx[keep], dxy[keep]
-    q_boxes = (coords[p_idx, t_idx, :4][:, None] + dxy[:, None, None] * deltas[None, :, None, None]).reshape(
-        -1, 4, 2
+    shifts = dxy[:, :, None] * deltas[None, None, :, None]  # [P, n_eval, S, 2]
+    steps = np.asarray(future_frames, dtype=np.int64)
+    frames = (np.arange(n_eval)[:, None] + steps[None, :]).reshape(-1)  # column t * S + s -> frame t + k_s
+    p, col, o = dense_box_overlaps(
+        obstacles,
+        coords[:, :n_eval],
+        frames,
+        np.repeat(active, n_steps, axis=1),
+        include_red_lights=False,  # NavSim skips red lights
+        shifts=shifts.reshape(num_p, n_eval * n_steps, 2),
+        box_bounds=None if box_bounds is None else box_bounds[:, :n_eval],
     )
-    q_p = np.repeat(p_idx, n_steps)
-    q_t = np.repeat(t_idx, n_steps)
-    q_s = np.tile(np.arange(n_steps), p_idx.size)
-    frames = q_t + np.asarray(future_frames, dtype=np.int64)[q_s]
-    pairs = box_obstacle_overlaps(
-        obstacles, q_boxes, frames, include_red_lights=False
-    )  # NavSim skips red lights
-    ev = EventTable(q_p[pairs.query], q_t[pairs.query], pairs.obstacle)
-    return ev, q_s[pairs.query]
+    return EventTable(p, col // n_steps, o), col % n_steps
 
 
 def time_to_collision(
