@@ -27,7 +27,11 @@ GROUPS: dict[str, GroupRef] = {
     "labels": GroupRef("dreamerad_data.commands.labels", "labels", "Score filtered vocabularies into reward-label shards."),
     "agents": GroupRef("dreamerad_data.commands.agents", "agents", "Run baseline agents into submissions."),
     "evaluate": GroupRef("eval.leaderboard.commands", "evaluate", "EPDMS leaderboard evaluation of a submission."),
-    "import": GroupRef("dreamerad_data.commands.importers", "import_group", "Import NavSim metric caches as scene shards."),
+    "import": GroupRef(
+        "dreamerad_data.commands.importers", "import_group", "Import NavSim metric caches or MCAP files as scene shards."
+    ),
+    "render": GroupRef("dreamerad_data.commands.render", "render", "Draw a scene as a bird's-eye view PNG or GIF (extra viz)."),
+    "export": GroupRef("dreamerad_data.commands.export", "export", "Export scenes to MCAP with Foxglove schemas (extra viz)."),
 }
 
 #: Errors that are the user's input, shown as one line (no traceback) with exit status 2.

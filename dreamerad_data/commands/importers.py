@@ -109,3 +109,43 @@ def navsim_cache_cli(
     for entry in result.bad:
         click.echo(f"bad: {entry.token or '-'} {entry.path}: {entry.reason}", err=True)
     click.echo(f"imported {result.scenes_written} scenes ({len(result.bad)} bad) to {result.out}")
+
+
+def import_mcap(
+    file: str | Path, out: str | Path, shard_size: int = DEFAULT_SHARD_SIZE, overwrite: bool = False,
+    progress: bool = True,
+) -> ImportResult:
+    """Import the scenes of an MCAP file in the documented layout (docs/mcap.md) into scene shards at ``out``."""
+    import itertools
+
+    from dreamerad_data.mcap_io.reader import McapLayoutError, iter_mcap_scenes
+
+    scenes = iter_mcap_scenes(file)
+    first = next(scenes, None)
+    if first is None:  # pragma: no cover - iter_mcap_scenes raises instead
+        raise McapLayoutError(f"{file}: no scenes")
+    directory = prepare_output_directory(out, resume=False, overwrite=overwrite)
+    config = {"importer": "dreamerad_data.mcap_io", "file": Path(file).name, "shard_size": shard_size}
+    written = 0
+    with scene_writer(directory, config, shard_size) as writer:
+        bar = tqdm(desc="import mcap", unit="scene", disable=not progress, mininterval=0.5)
+        for scene in itertools.chain([first], scenes):
+            scene.validate()
+            writer.write(scene)
+            written += 1
+            bar.update(1)
+        bar.close()
+    return ImportResult(directory, written, len(writer.manifest.shards), ())
+
+
+@import_group.command("mcap")
+@click.option("--file", "file", type=click.Path(path_type=Path), required=True, help="MCAP file (docs/mcap.md).")
+@click.option("--out", type=click.Path(path_type=Path), required=True, help="Output scene shard directory.")
+@click.option(
+    "--shard-size", type=int, default=DEFAULT_SHARD_SIZE, show_default=True, help="Scenes per shard."
+)
+@click.option("--overwrite", is_flag=True, help="Replace an existing --out.")
+def mcap_cli(file: Path, out: Path, shard_size: int, overwrite: bool) -> None:
+    """Import the scenes of an MCAP file written in dreamerad's channel layout."""
+    result = import_mcap(file, out, shard_size, overwrite)
+    click.echo(f"imported {result.scenes_written} scenes to {result.out}")
