@@ -122,8 +122,8 @@ def _stage(entries: Any, path: Path, key: str) -> dict[str, FloatArray]:
     return stage
 
 
-def read_submission_pickle(path: str | Path) -> Submission:
-    """A NavSim submission pickle (v2 ``first/second_stage_predictions`` or v1 ``predictions``)."""
+def load_submission_dict(path: str | Path) -> dict[str, Any]:
+    """The top-level dict of a submission pickle, read through the allow-list unpickler."""
     path = Path(path)
     try:
         with open(path, "rb") as handle:
@@ -137,6 +137,13 @@ def read_submission_pickle(path: str | Path) -> Submission:
         raise SubmissionError(f"corrupt pickle: {type(exc).__name__}: {exc}", path) from None
     if not isinstance(data, dict):
         raise SubmissionError(f"top-level object is {type(data).__name__}, not a submission dict", path)
+    return data
+
+
+def read_submission_pickle(path: str | Path) -> Submission:
+    """A NavSim submission pickle (v2 ``first/second_stage_predictions`` or v1 ``predictions``)."""
+    path = Path(path)
+    data = load_submission_dict(path)
     meta = {k: v for k, v in data.items() if k not in _STAGE_KEYS}
     if "first_stage_predictions" in data:
         first = _stage(data["first_stage_predictions"], path, "first_stage_predictions")

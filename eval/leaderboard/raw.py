@@ -17,7 +17,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from dreamerad_data.importers import unpickle as up
-from dreamerad_data.importers.submission import POSE_COLUMNS, SubmissionError
+from dreamerad_data.importers.submission import POSE_COLUMNS, SubmissionError, load_submission_dict
 from eval.pdm.inputs import NUM_TRAJECTORY_POSES
 
 
@@ -67,17 +67,7 @@ def _pickle_stage(entries: Any, path: Path, key: str) -> tuple[tuple[str, RawPre
 
 
 def _read_pickle(path: Path) -> RawSubmission:
-    try:
-        with open(path, "rb") as handle:
-            data = up.safe_load(handle)
-    except up.UnsafePickleError as exc:
-        raise SubmissionError(str(exc), path) from None
-    except OSError as exc:
-        raise SubmissionError(f"cannot read: {exc}", path) from None
-    except Exception as exc:  # noqa: BLE001 - any failure of a malformed stream is this file's problem
-        raise SubmissionError(f"corrupt pickle: {type(exc).__name__}: {exc}", path) from None
-    if not isinstance(data, dict):
-        raise SubmissionError(f"top-level object is {type(data).__name__}, not a submission dict", path)
+    data = load_submission_dict(path)
     meta = {k: v for k, v in data.items() if not k.endswith("predictions")}
     if "first_stage_predictions" in data:
         return RawSubmission({
