@@ -160,7 +160,9 @@ def _tasks(
         if scene.token not in stage_poses:
             continue
         previous = _previous(index, entry, stage_poses)
-        yield ScoreTask(scene.token, entry.stage, scene.inputs, stage_poses[scene.token], options.human_filter,
+        # NavSim filters ORIGINAL frames only; stage-2 follow-ups are synthetic frames (SceneFrameType.SYNTHETIC).
+        human_filter = options.human_filter and entry.stage != 2
+        yield ScoreTask(scene.token, entry.stage, scene.inputs, stage_poses[scene.token], human_filter,
                         *(previous if previous else (None, None)))
 
 

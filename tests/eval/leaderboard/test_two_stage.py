@@ -42,3 +42,27 @@ def test_two_stage_groups_use_the_gaussian_weights_and_the_stage_product(tmp_pat
         "extended_pdm_score_stage_one", "extended_pdm_score_stage_two", "extended_pdm_score_combined"]
     assert table["score"].iloc[-1] == expected
     assert "log-replay" in result.files["summary_md"].read_text()
+
+
+def test_the_human_filter_skips_stage_two_frames_as_navsim_skips_synthetic_frames(tmp_path):
+    from eval.pdm import score
+
+    directory = tmp_path / "scenes"
+    synth(4, 10, "test", directory, progress=False, two_stage=2)  # seed 10: a follow-up whose human fails a metric
+    scenes = list(read_scenes(directory))
+    # a plan that fails often (a hard swerve), so that the filter would have something to change
+    swerve = np.stack([np.arange(1, 9) * 3.0, np.arange(1, 9) ** 2 * 0.25, np.zeros(8)], axis=1)
+    first = {s.token: swerve for s in scenes if s.identity.stage != 2}
+    second = {s.token: swerve for s in scenes if s.identity.stage == 2}
+    path = write_submission_table(Submission(first, second), tmp_path / "sub.parquet")
+    result = run_evaluate(directory, path, tmp_path / "out",
+                          options=EvaluateOptions(two_stage=True, human_filter=True, progress=False))
+    scores = {s.token: s for s in result.evaluation.scores}
+    would_change = 0
+    for scene in scenes:
+        if scene.identity.stage != 2:
+            continue
+        unfiltered = score(scene.inputs, swerve[None], human_filter=False)
+        would_change += int(score(scene.inputs, swerve[None], human_filter=True).filter_changed.any())
+        assert scores[scene.token].value("score") == float(unfiltered.score[0, 0])
+    assert would_change > 0
