@@ -120,7 +120,7 @@ def _ego_lane_objects(
     """The one role ahead in the ego lane (or none)."""
     weights = np.asarray(config.ego_lane_role_weights, dtype=np.float64)
     role = config.ego_lane_roles[int(rng.choice(len(weights), p=weights / weights.sum()))]
-    t, dt, v = times.shape[0], float(times[1] - times[0]), ego.speed_mps
+    t, v = times.shape[0], ego.speed_mps
     front, d = vehicle.front_length_m, ego.lane_offset_m
     if role in ("lead_const", "lead_braking"):
         size = _size(rng, config.vehicle_size_m)
@@ -223,7 +223,7 @@ def sample_agents(
     over those world frames.
     """
     times = frame_times_s
-    t, dt, v = times.shape[0], float(times[1] - times[0]), ego.speed_mps
+    t, v = times.shape[0], ego.speed_mps
     front = vehicle.front_length_m
     ego_half = vehicle.width_m / 2.0 + abs(ego.lateral_offset_m)
     ego_box = (
