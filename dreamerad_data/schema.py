@@ -282,6 +282,22 @@ def check_table_schema(table: pa.Table, source: str) -> None:
         raise SchemaError(f"{source}: {detail}")
 
 
+def _agent_tracks(
+    columns: tuple[_Column, _Column, _Column], strs: dict[str, list[Any]], prefix: str, r: int
+) -> AgentTracks:
+    """Row ``r``'s AgentTracks from its (time, states, valid) columns and token/type strings."""
+    time_col, state_col, valid_col = columns
+    times = time_col.row(r)
+    a = len(strs[f"{prefix}_tokens"][r])
+    return AgentTracks(
+        tokens=strs[f"{prefix}_tokens"][r],
+        types=strs[f"{prefix}_types"][r],
+        time_us=times,
+        states=state_col.row(r).reshape(a, times.shape[0], AGENT_STATE_SIZE),
+        valid=valid_col.row(r).reshape(a, times.shape[0]),
+    )
+
+
 def table_to_scenes(table: pa.Table, source: str = "table") -> list[Scene]:
     """Arrow table in SCENE_SCHEMA -> Scenes (exact inverse of ``scenes_to_table``)."""
     check_table_schema(table, source)
@@ -329,20 +345,6 @@ def table_to_scenes(table: pa.Table, source: str = "table") -> list[Scene]:
     for r in range(n):
         token = scalars["token"][r]
 
-        def agent_tracks(prefix: str) -> AgentTracks:
-            time_col, state_col, valid_col = tracks[prefix]
-            times = time_col.row(r)
-            states = state_col.row(r)
-            valid = valid_col.row(r)
-            a = len(strs[f"{prefix}_tokens"][r])
-            return AgentTracks(
-                tokens=strs[f"{prefix}_tokens"][r],
-                types=strs[f"{prefix}_types"][r],
-                time_us=times,
-                states=states.reshape(a, times.shape[0], AGENT_STATE_SIZE),
-                valid=valid.reshape(a, times.shape[0]),
-            )
-
         tl_times = tl_time.row(r)
         vehicle = scalars["vehicle"][r]
         inputs = SceneInputs(
@@ -370,8 +372,8 @@ def table_to_scenes(table: pa.Table, source: str = "table") -> list[Scene]:
                 roadblock_kinds=strs["roadblock_kinds"][r],
             ),
             route=Route(strs["route_roadblock_ids"][r], strs["route_lane_ids"][r], centerline.row(r)),
-            agents=agent_tracks("agent"),
-            past_agents=agent_tracks("past_agent"),
+            agents=_agent_tracks(tracks["agent"], strs, "agent", r),
+            past_agents=_agent_tracks(tracks["past_agent"], strs, "past_agent", r),
             traffic_lights=TrafficLights(
                 strs["traffic_light_ids"][r], tl_times, tl_status.row(r).reshape(-1, tl_times.shape[0])
             ),
