@@ -44,6 +44,7 @@ def synth(
     overwrite: bool = False,
     progress: bool = True,
     two_stage: int = 0,
+    prepare: bool = True,
 ) -> SynthResult:
     """Generate ``n`` synthetic scene rows into Parquet shards under ``out``.
 
@@ -51,7 +52,10 @@ def synth(
     [previous frame, frame], else [frame]; with ``two_stage`` = k, k stage-2 rows follow each frame
     (``synthetic.generate_group``). Row r is row ``r % g`` of group ``r // g`` (g = group size), so any prefix of
     rows is deterministic and ``resume`` restarts inside a group by regenerating it and skipping the rows already
-    written; the last group is cut short when ``n`` is not a multiple of g.
+    written; the last group is cut short when ``n`` is not a multiple of g. With ``prepare`` (the default) every
+    row then gets what NavSim's metric caching computes (``dreamerad_data.prepare.prepare_reference``: the
+    PDM-Closed reference, the drivable map within the radius, the corrected route), so EP is normalised as on
+    NavSim's leaderboard; without it the reference is the human future (``reference_kind = "human"``).
     """
     from dreamerad_data.synthetic import SynthConfig, generate_group, group_size
 
@@ -74,6 +78,9 @@ def synth(
     }
     if two_stage:
         manifest_config["two_stage"] = two_stage
+    manifest_config["prepare"] = prepare
+    if prepare:
+        from dreamerad_data.prepare import prepare_reference
     with scene_writer(directory, manifest_config, shard_size, resume=resume) as writer:
         start = writer.rows_done
         bar = tqdm(total=n, initial=start, desc="scenes synth", unit="scene", disable=not progress, mininterval=0.5)
@@ -82,7 +89,7 @@ def synth(
             group = generate_group(seed, row // size, split, config, two_stage)
             for scene in group[row % size : row % size + n - row]:
                 scene.validate()
-                writer.write(scene)
+                writer.write(prepare_reference(scene) if prepare else scene)
                 bar.update(1)
                 row += 1
         bar.close()
@@ -256,11 +263,18 @@ def scenes() -> None:
     show_default=True,
     help="Stage-2 follow-up scenes per scene (0 = single stage); rows come in groups, see `synth`.",
 )
+@click.option(
+    "--prepare/--no-prepare",
+    default=True,
+    show_default=True,
+    help="Add what NavSim's metric caching computes (PDM-Closed reference, drivable map, corrected route).",
+)
 def synth_cli(
-    n: int, seed: int, split: str, out: Path, shard_size: int, resume: bool, overwrite: bool, two_stage: int
+    n: int, seed: int, split: str, out: Path, shard_size: int, resume: bool, overwrite: bool, two_stage: int,
+    prepare: bool,
 ) -> None:
     """Generate synthetic scenes into Parquet shards (test split: each frame preceded by its previous frame)."""
-    result = synth(n, seed, split, out, shard_size, resume, overwrite, two_stage=two_stage)
+    result = synth(n, seed, split, out, shard_size, resume, overwrite, two_stage=two_stage, prepare=prepare)
     click.echo(
         f"scenes synth: wrote {result.scenes_written} scenes ({result.scenes_total} in total, "
         f"{result.shards} shards) to {result.out}"
