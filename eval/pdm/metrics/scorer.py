@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 
 from eval.pdm import aggregate
 from eval.pdm.config import DEFAULT_CONFIG, ScorerConfig
@@ -138,6 +139,27 @@ def compute_intermediates(prepared: PreparedScene, states: FloatArray, config: S
     return Intermediates(coords, speeds, areas, box_events, ttc_ev, ttc_steps, exceeds, sums)
 
 
+def off_route_cause(prepared: PreparedScene, centers: FloatArray, time_idx: IntArray) -> StrArray:
+    """DDC causes ``[P, H] str``: the map polygon holding the ego centre ``centers [P, T, 2]`` at the first failing
+    frame — an off-route lane / connector first, else any drivable polygon (carpark, roadblock); '' when none."""
+    dmap = prepared.drivable_map
+    cause = np.full(time_idx.shape, "", dtype=object)
+    failing = np.argwhere(time_idx >= 0)
+    if failing.size == 0:
+        return cause.astype(str)
+    points = centers[failing[:, 0], time_idx[failing[:, 0], failing[:, 1]]]
+    off_route = np.setdiff1d(dmap.lane_idx, dmap.on_route_lane_idx)
+    others = np.setdiff1d(np.arange(dmap.tokens.shape[0]), np.concatenate([dmap.lane_idx, dmap.intersection_idx]))
+    found = np.zeros(points.shape[0], dtype=bool)
+    for group in (off_route, others):
+        for m in group:
+            inside = ~found & shapely.contains_xy(dmap.polygons[m], points[:, 0], points[:, 1])
+            rows = failing[inside]
+            cause[rows[:, 0], rows[:, 1]] = dmap.tokens[m]
+            found |= inside
+    return cause.astype(str)
+
+
 def _explain(trace: MetricTrace, tokens: StrArray) -> Explanation:
     cause = np.where(trace.obstacle >= 0, tokens[np.maximum(trace.obstacle, 0)] if tokens.size else "", "")
     return Explanation(trace.time_idx, cause.astype(str))
@@ -223,7 +245,9 @@ def score_states(
     explanations = {
         "no_at_fault_collisions": _explain(nc, tokens),
         "drivable_area_compliance": _explain(dac, tokens),
-        "driving_direction_compliance": _explain(ddc, tokens),
+        "driving_direction_compliance": Explanation(
+            ddc.time_idx, off_route_cause(prepared, inter.coords[:, :, BBCoordsIndex.CENTER], ddc.time_idx)
+        ),
         "traffic_light_compliance": _explain(tlc, tokens),
         "time_to_collision_within_bound": _explain(ttc, tokens),
         "lane_keeping": _explain(lk, tokens),

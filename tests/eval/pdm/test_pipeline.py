@@ -202,3 +202,27 @@ def test_golden_command_fails_and_names_a_tampered_value(records, tmp_path):
     assert f"{rec['scene_id']} / {p['name']} / scorer_only_pair / lane_keeping" in done.stdout
     n = len(rec["proposals"])
     assert done.stdout.strip().splitlines()[-1] == f"agreement: {n - 1}/{n} proposals"
+
+
+def test_ddc_explanations_name_the_off_route_polygon_holding_the_ego(records):
+    import shapely
+
+    from eval.pdm.geometry import BBCoordsIndex, ego_coords
+
+    named = 0
+    for rec in records:
+        inputs = record_to_inputs(rec)
+        result = score(inputs, proposal_poses(rec), human_filter=False)
+        explanation = result.unfiltered.explanations["driving_direction_compliance"]
+        polygons = dict(zip(inputs.map.tokens.tolist(), inputs.map.polygons.to_shapely()))
+        layers = dict(zip(inputs.map.tokens.tolist(), inputs.map.layers.tolist()))
+        centers = ego_coords(result.simulated_states, inputs.vehicle)[:, :, BBCoordsIndex.CENTER]
+        for i in np.flatnonzero(explanation.time_idx[:, 0] >= 0):
+            token = explanation.cause[i, 0]
+            if not token:
+                continue
+            named += 1
+            x, y = centers[i, explanation.time_idx[i, 0]]
+            assert shapely.contains_xy(polygons[token], x, y)
+            assert token not in inputs.route.lane_ids.tolist() and layers[token] != "INTERSECTION"
+    assert named > 0
