@@ -27,6 +27,12 @@ GROUPS: dict[str, GroupRef] = {
     "labels": GroupRef("dreamerad_data.commands.labels", "labels", "Score filtered vocabularies into reward-label shards."),
     "agents": GroupRef("dreamerad_data.commands.agents", "agents", "Run baseline agents into submissions."),
     "evaluate": GroupRef("eval.leaderboard.commands", "evaluate", "EPDMS leaderboard evaluation of a submission."),
+    "latents": GroupRef(
+        "dreamerad_models.commands", "latents", "Encode scene frames into latent shards with a trained autoencoder (torch)."
+    ),
+    "train": GroupRef(
+        "dreamerad_models.commands", "train", "Train the BEV autoencoder and the shortcut-forcing world model (torch)."
+    ),
     "import": GroupRef(
         "dreamerad_data.commands.importers", "import_group", "Import NavSim metric caches or MCAP files as scene shards."
     ),

@@ -1,0 +1,62 @@
+"""A scene's twelve 2 Hz frames (-1.5 s .. 4 s) as global ego poses, per-frame actions and BEV rasters (numpy).
+
+History poses come from the logged past (nearest state in time, clamped to the earliest one); future poses from
+the human future. Rasters show the map from each frame's pose; agents are drawn at the matching scoring frame
+for the future and at t = 0 for the history (scoring frames start at the planning frame).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dreamerad_data.latents.schema import FRAME_INTERVAL_S, FRAMES
+from dreamerad_data.render.raster import RasterConfig, UInt8Array, rasterize_bev
+from eval.pdm.inputs import FloatArray, SceneInputs
+
+#: Scoring frames (0.1 s) per latent frame (0.5 s).
+_SCORING_FRAMES_PER_FRAME = 5
+
+
+def compose(pose: FloatArray, local: FloatArray) -> FloatArray:
+    """Global ``pose [3]`` and poses ``[N, 3]`` in its ego frame -> global poses ``[N, 3]``."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    x = pose[0] + c * local[:, 0] - s * local[:, 1]
+    y = pose[1] + s * local[:, 0] + c * local[:, 1]
+    return np.stack([x, y, pose[2] + local[:, 2]], axis=-1)
+
+
+def relative(pose: FloatArray, other: FloatArray) -> FloatArray:
+    """Global poses ``[N, 3]`` ``other`` in the ego frames of ``pose [N, 3]`` -> ``[N, 3]`` (heading wrapped)."""
+    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+    dx, dy = other[:, 0] - pose[:, 0], other[:, 1] - pose[:, 1]
+    dtheta = np.angle(np.exp(1j * (other[:, 2] - pose[:, 2])))
+    return np.stack([c * dx + s * dy, -s * dx + c * dy, dtheta], axis=-1)
+
+
+def frame_poses(inputs: SceneInputs) -> FloatArray:
+    """Global rear-axle poses ``[12, 3]`` of frames -3..8."""
+    initial = inputs.initial.states[0, :3]
+    t0 = int(inputs.initial.time_us[0])
+    past_t, past = inputs.past.time_us, inputs.past.states[:, :3]
+    history = []
+    for f in FRAMES:
+        if f > 0:
+            break
+        target = t0 + int(round(f * FRAME_INTERVAL_S * 1e6))
+        history.append(past[int(np.argmin(np.abs(past_t - target)))] if past.shape[0] and f < 0 else initial)
+    future = compose(initial, np.asarray(inputs.human_future, dtype=np.float64))
+    return np.concatenate([np.stack(history), future], axis=0)
+
+
+def frame_actions(poses: FloatArray) -> FloatArray:
+    """Poses ``[12, 3]`` -> actions ``[12, 3]``: motion to the next frame in this frame's ego coordinates (last 0)."""
+    actions = np.zeros_like(poses)
+    actions[:-1] = relative(poses[:-1], poses[1:])
+    return actions
+
+
+def frame_rasters(inputs: SceneInputs, poses: FloatArray, config: RasterConfig) -> UInt8Array:
+    """BEV rasters ``[12, 6, H, W]`` uint8 of frames -3..8 from ``poses [12, 3]``."""
+    return np.stack(
+        [rasterize_bev(inputs, poses[i], max(f, 0) * _SCORING_FRAMES_PER_FRAME, config) for i, f in enumerate(FRAMES)]
+    )

@@ -1,0 +1,117 @@
+"""Train the BEV raster autoencoder on scene shards, then encode scenes into latent shards.
+
+Reads top to bottom: rasters of every frame of every scene, a seeded Adam loop on the reconstruction loss, a
+checkpoint carrying both configs beside the weights; ``encode_latents`` writes the latent shards the world model
+trains on (docs/latents.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from dreamerad_data.latents import FRAMES, LatentFrame, latent_writer
+from dreamerad_data.latents.frames import frame_actions, frame_poses, frame_rasters
+from dreamerad_data.render.raster import RasterConfig
+from dreamerad_data.scene_shards import read_scenes
+from dreamerad_models.autoencoder import PRESETS, Autoencoder, config_from_dict, config_to_dict, reconstruction_loss
+
+
+@dataclass(frozen=True)
+class AutoencoderTrainConfig:
+    """Optimiser and data settings; ``m_per_px`` sets the raster's ground resolution."""
+
+    steps: int = 200
+    batch_size: int = 32
+    learning_rate: float = 1e-3
+    m_per_px: float = 1.0
+    seed: int = 0
+    threads: int = 2
+
+
+@dataclass(frozen=True)
+class AutoencoderRun:
+    """What a training run produced: the checkpoint path and the loss at each step."""
+
+    checkpoint: Path
+    losses: tuple[float, ...]
+
+
+def raster_config(image_px: int, m_per_px: float) -> RasterConfig:
+    """Square raster of ``image_px`` pixels of ``m_per_px`` metres."""
+    return RasterConfig(height_px=image_px, width_px=image_px, m_per_px=m_per_px)
+
+
+def scene_rasters(scenes: str | Path, config: RasterConfig) -> np.ndarray:
+    """Every frame -3..8 of every scene -> ``[N * 12, 6, H, W]`` uint8."""
+    out = [frame_rasters(s.inputs, frame_poses(s.inputs), config) for s in read_scenes(scenes)]
+    if not out:
+        raise ValueError(f"{scenes}: no scenes")
+    return np.concatenate(out)
+
+
+def train_autoencoder(
+    scenes: str | Path, out: str | Path, preset: str = "tiny", train: AutoencoderTrainConfig = AutoencoderTrainConfig()
+) -> AutoencoderRun:
+    """Fit the ``preset`` autoencoder to ``scenes``' rasters; save ``out`` (a .pt checkpoint); return the losses."""
+    if preset not in PRESETS:
+        raise ValueError(f"--preset must be one of {sorted(PRESETS)}, got {preset!r}")
+    torch.set_num_threads(train.threads)
+    torch.manual_seed(train.seed)
+    generator = torch.Generator().manual_seed(train.seed)
+    # 1. Data: rasters of every frame.
+    model_config = PRESETS[preset]()
+    rasters = torch.from_numpy(scene_rasters(scenes, raster_config(model_config.image_px, train.m_per_px)))
+    # 2. Model and optimiser.
+    model = Autoencoder(model_config)
+    optimiser = torch.optim.Adam(model.parameters(), lr=train.learning_rate)
+    # 3. Loop.
+    losses = []
+    for _ in range(train.steps):
+        batch = rasters[torch.randint(rasters.shape[0], (train.batch_size,), generator=generator)]
+        loss = reconstruction_loss(model(batch), batch)
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+        losses.append(loss.item())
+    # 4. Checkpoint with both configs.
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"model": model.state_dict(), "model_config": config_to_dict(model_config), "train_config": asdict(train)}, path)
+    return AutoencoderRun(checkpoint=path, losses=tuple(losses))
+
+
+def load_autoencoder(path: str | Path) -> tuple[Autoencoder, dict[str, Any]]:
+    """Checkpoint -> (model in eval mode, its train config dict)."""
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    model = Autoencoder(config_from_dict(state["model_config"]))
+    model.load_state_dict(state["model"])
+    return model.eval(), state["train_config"]
+
+
+@torch.no_grad()
+def encode_latents(scenes: str | Path, checkpoint: str | Path, out: str | Path, shard_size: int = 4096) -> int:
+    """Encode every scene's frames -3..8 (trajectory 0, the human drive) into latent shards; returns rows written."""
+    model, train = load_autoencoder(checkpoint)
+    cfg = model.config
+    raster = raster_config(cfg.image_px, float(train["m_per_px"]))
+    manifest_config = {
+        "latent_tokens": cfg.latent_tokens,
+        "latent_channels": cfg.latent_channels,
+        "source": "bev_autoencoder",
+        "autoencoder": config_to_dict(cfg),
+        "m_per_px": raster.m_per_px,
+    }
+    rows = 0
+    with latent_writer(out, manifest_config, shard_size) as writer:
+        for scene in read_scenes(scenes):
+            poses = frame_poses(scene.inputs)
+            latents = model.encode(torch.from_numpy(frame_rasters(scene.inputs, poses, raster))).numpy()
+            for i, (frame, action) in enumerate(zip(FRAMES, frame_actions(poses))):
+                writer.write(LatentFrame(scene.identity.token, 0, frame, action, latents[i]))
+                rows += 1
+    return rows

@@ -1,0 +1,81 @@
+"""SF-WM and autoencoder shapes, presets, rollout step counts, paper-scale parameter count on the meta device."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from dreamerad_models import autoencoder, world_model
+from dreamerad_models.world_model import WorldModel
+
+
+def _parameters(model: torch.nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+def test_velocity_has_the_latent_shape():
+    cfg = world_model.tiny()
+    model = WorldModel(cfg)
+    b, p, n, c = 3, cfg.history_frames, cfg.latent_tokens, cfg.latent_channels
+    cond = model.condition(torch.randn(b, p, n, c), torch.randn(b, p, 3))
+    assert cond.shape == (b, n + 3, cfg.width)
+    v = model.velocity(torch.randn(b, n, c), torch.rand(b), torch.full((b,), 0.5), cond)
+    assert v.shape == (b, n, c)
+
+
+@pytest.mark.parametrize("steps", [1, 2, 4, 8])
+def test_rollout_predicts_eight_frames_for_every_step_count(steps):
+    cfg = world_model.tiny()
+    model = WorldModel(cfg)
+    history = torch.randn(2, cfg.history_frames, cfg.latent_tokens, cfg.latent_channels)
+    actions = torch.randn(2, cfg.history_frames + cfg.rollout_frames - 1, 3)
+    out = model.rollout(history, actions, steps=steps, generator=torch.Generator().manual_seed(0))
+    assert out.shape == (2, 8, cfg.latent_tokens, cfg.latent_channels)
+    assert torch.isfinite(out).all()
+
+
+@pytest.mark.parametrize("steps", [3, 16])
+def test_rollout_rejects_step_counts_off_the_grid(steps):
+    cfg = world_model.tiny()
+    model = WorldModel(cfg)
+    with pytest.raises(ValueError, match="steps must be one of"):
+        model.rollout(torch.zeros(1, 4, 16, 8), torch.zeros(1, 11, 3), steps=steps)
+
+
+def test_condition_depends_on_the_latest_latent_and_action():
+    torch.manual_seed(0)
+    model = WorldModel(world_model.tiny())
+    z, a = torch.randn(1, 4, 16, 8), torch.randn(1, 4, 3)
+    z2, a2 = z.clone(), a.clone()
+    z2[:, 3] += 1.0
+    a2[:, 3] += 1.0
+    base = model.condition(z, a)
+    assert not torch.allclose(base, model.condition(z2, a))
+    assert not torch.allclose(base, model.condition(z, a2))
+
+
+def test_paper_preset_parameter_count_on_meta_device():
+    cfg = world_model.paper()
+    assert (cfg.latent_tokens, cfg.latent_channels, cfg.width) == (512, 32, 2048)
+    with torch.device("meta"):
+        model = WorldModel(cfg)
+    assert _parameters(model) == 1_946_337_312
+    assert next(model.parameters()).device.type == "meta"
+
+
+def test_every_world_model_preset_builds_on_meta_device():
+    for name, factory in world_model.PRESETS.items():
+        with torch.device("meta"):
+            assert _parameters(WorldModel(factory())) > 0, name
+
+
+@pytest.mark.parametrize("name", sorted(autoencoder.PRESETS))
+def test_autoencoder_tokens_match_the_world_model_preset(name):
+    cfg = autoencoder.PRESETS[name]()
+    wm = world_model.PRESETS[name]()
+    model = autoencoder.Autoencoder(cfg)
+    raster = (torch.rand(2, 6, 64, 64) > 0.8).to(torch.uint8) * 255
+    tokens = model.encode(raster)
+    assert tokens.shape == (2, wm.latent_tokens, wm.latent_channels)
+    assert model.decode(tokens).shape == (2, 6, 64, 64)
+    assert autoencoder.config_from_dict(autoencoder.config_to_dict(cfg)) == cfg
