@@ -38,7 +38,7 @@ def train_autoencoder_command(
 
 
 @train.command("world-model")
-@click.option("--latents", type=_PATH, required=True, help="Latent shard directory (docs/latents.md).")
+@click.option("--latents", type=_PATH, required=True, help="Latent shard directory (datasets.md, latent shards).")
 @click.option("--out", type=_PATH, required=True, help="Checkpoint file (.pt).")
 @click.option("--preset", type=click.Choice(sorted(world_model.PRESETS)), default="tiny", show_default=True)
 @click.option("--steps", type=int, default=200, show_default=True)

@@ -2,7 +2,7 @@
 
 Reads top to bottom: rasters of every frame of every scene, a seeded Adam loop on the reconstruction loss, a
 checkpoint carrying both configs beside the weights; ``encode_latents`` writes the latent shards the world model
-trains on (docs/latents.md).
+trains on (datasets.md, latent shards).
 """
 
 from __future__ import annotations
