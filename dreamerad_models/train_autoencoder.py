@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from dreamerad_models.checkpoint import load_checkpoint, optimiser_step, save_checkpoint
 from dreamerad_data.latents import FRAMES, LatentFrame, latent_writer
 from dreamerad_data.latents.frames import frame_actions, frame_poses, frame_rasters
 from dreamerad_data.render.raster import RasterConfig
@@ -74,20 +75,15 @@ def train_autoencoder(
     for _ in range(train.steps):
         batch = rasters[torch.randint(rasters.shape[0], (train.batch_size,), generator=generator)]
         loss = reconstruction_loss(model(batch), batch)
-        optimiser.zero_grad(set_to_none=True)
-        loss.backward()
-        optimiser.step()
-        losses.append(loss.item())
+        losses.append(optimiser_step(optimiser, loss))
     # 4. Checkpoint with both configs.
-    path = Path(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"model": model.state_dict(), "model_config": config_to_dict(model_config), "train_config": asdict(train)}, path)
+    path = save_checkpoint(out, model, config_to_dict(model_config), asdict(train))
     return AutoencoderRun(checkpoint=path, losses=tuple(losses))
 
 
 def load_autoencoder(path: str | Path) -> tuple[Autoencoder, dict[str, Any]]:
     """Checkpoint -> (model in eval mode, its train config dict)."""
-    state = torch.load(path, map_location="cpu", weights_only=True)
+    state = load_checkpoint(path)
     model = Autoencoder(config_from_dict(state["model_config"]))
     model.load_state_dict(state["model"])
     return model.eval(), state["train_config"]

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from dreamerad_models.checkpoint import load_checkpoint, optimiser_step, save_checkpoint
 from dreamerad_data.latents import HISTORY_FRAMES, read_latent_clips
 from dreamerad_models.shortcut import shortcut_loss, shortcut_targets
 from dreamerad_models.world_model import PRESETS, WorldModel, WorldModelConfig, config_from_dict, config_to_dict
@@ -96,20 +97,15 @@ def train_world_model(
         cond = model.condition(batch.history, batch.actions)
         targets = shortcut_targets(model.velocity_fn(cond), batch.target, config.max_steps, generator)
         loss = shortcut_loss(model.velocity(targets.x_t, targets.t, targets.d, cond), targets)
-        optimiser.zero_grad(set_to_none=True)
-        loss.backward()
-        optimiser.step()
-        losses.append(loss.item())
+        losses.append(optimiser_step(optimiser, loss))
     # 4. Checkpoint with both configs.
-    path = Path(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"model": model.state_dict(), "model_config": config_to_dict(config), "train_config": asdict(train)}, path)
+    path = save_checkpoint(out, model, config_to_dict(config), asdict(train))
     return WorldModelRun(checkpoint=path, losses=tuple(losses))
 
 
 def load_world_model(path: str | Path) -> tuple[WorldModel, dict[str, Any]]:
     """Checkpoint -> (model in eval mode, its train config dict)."""
-    state = torch.load(path, map_location="cpu", weights_only=True)
+    state = load_checkpoint(path)
     model = WorldModel(config_from_dict(state["model_config"]))
     model.load_state_dict(state["model"])
     return model.eval(), state["train_config"]

@@ -1,0 +1,30 @@
+"""Shared trainer plumbing: one optimiser step, checkpoints that carry their model and training configs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+
+
+def optimiser_step(optimiser: torch.optim.Optimizer, loss: torch.Tensor) -> float:
+    """Zero grads, backprop ``loss``, step; returns the loss value."""
+    optimiser.zero_grad(set_to_none=True)
+    loss.backward()
+    optimiser.step()
+    return float(loss.item())
+
+
+def save_checkpoint(path: str | Path, model: torch.nn.Module, model_config: dict[str, Any],
+                    train_config: dict[str, Any]) -> Path:
+    """Write weights beside both configs (parent folders created); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"model": model.state_dict(), "model_config": model_config, "train_config": train_config}, path)
+    return path
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """The checkpoint dict (weights only, CPU): ``model``, ``model_config``, ``train_config``."""
+    return torch.load(path, map_location="cpu", weights_only=True)
