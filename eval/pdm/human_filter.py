@@ -14,18 +14,10 @@ import numpy as np
 
 from eval.pdm import aggregate
 from eval.pdm.inputs import BoolArray, FloatArray
+from eval.pdm.metrics.scorer import METRIC_NAMES
 
 #: Sub-scores the filter looks at, in NavSim's ``PDMResults`` order (the columns it does not skip).
-SUB_SCORES: tuple[str, ...] = (
-    "no_at_fault_collisions",
-    "drivable_area_compliance",
-    "driving_direction_compliance",
-    "traffic_light_compliance",
-    "ego_progress",
-    "time_to_collision_within_bound",
-    "lane_keeping",
-    "history_comfort",
-)
+SUB_SCORES: tuple[str, ...] = METRIC_NAMES[:8]
 FILTER_VARIANTS: tuple[str, ...] = ("post_151", "pre_151")
 
 

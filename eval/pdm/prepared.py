@@ -23,6 +23,7 @@ from eval.pdm.geometry import (
     ego_coords,
     polygons_from_corners,
 )
+from eval.pdm.simulate.interpolate import LINEAR_COLUMNS
 from eval.pdm.inputs import (
     AGENT_TYPES,
     STATE_SIZE,
@@ -335,15 +336,7 @@ def history_padding(inputs: SceneInputs, config: ScorerConfig) -> FloatArray:
     out = np.zeros((times.shape[0], STATE_SIZE), dtype=np.float64)
     if times.shape[0] == 0:
         return out
-    linear_cols = [
-        StateIndex.X,
-        StateIndex.Y,
-        StateIndex.VELOCITY_X,
-        StateIndex.VELOCITY_Y,
-        StateIndex.ACCELERATION_X,
-        StateIndex.ACCELERATION_Y,
-        StateIndex.STEERING_ANGLE,
-    ]
+    linear_cols = list(LINEAR_COLUMNS)
     linear = interp1d(t, past.states[:, linear_cols], axis=0)(times.astype(np.float64))
     heading = interp1d(t, np.unwrap(past.states[:, [StateIndex.HEADING]], axis=0), axis=0)(
         times.astype(np.float64)
