@@ -62,15 +62,20 @@ def _ego_states(entries: list[dict[str, Any]]) -> EgoStates:
     )
 
 
-def _agents(record: dict[str, Any], time_us: int) -> AgentTracks:
+def record_agents(record: dict[str, Any], time_us: int, num_frames: int | None = NUM_SCORING_FRAMES) -> AgentTracks:
+    """A record's ``agents`` (frames at 0.1 s from ``time_us``, null = absent) -> AgentTracks; every agent must have
+    exactly ``num_frames`` frames (None: as many as the longest, shorter tracks padded as absent)."""
     entries = record["agents"]
-    times = time_us + FRAME_INTERVAL_US * np.arange(NUM_SCORING_FRAMES, dtype=np.int64)
-    states = np.zeros((len(entries), NUM_SCORING_FRAMES, AGENT_STATE_SIZE), dtype=np.float64)
-    valid = np.zeros((len(entries), NUM_SCORING_FRAMES), dtype=bool)
+    strict = num_frames is not None
+    if num_frames is None:
+        num_frames = max((len(a["frames"]) for a in entries), default=1)
+    times = time_us + FRAME_INTERVAL_US * np.arange(num_frames, dtype=np.int64)
+    states = np.zeros((len(entries), num_frames, AGENT_STATE_SIZE), dtype=np.float64)
+    valid = np.zeros((len(entries), num_frames), dtype=bool)
     for a, agent in enumerate(entries):
         frames = agent["frames"]
-        if len(frames) != NUM_SCORING_FRAMES:
-            raise ValueError(f"scene {record_token(record)}: agents[{a}].frames: expected {NUM_SCORING_FRAMES} frames")
+        if strict and len(frames) != num_frames:
+            raise ValueError(f"scene {record_token(record)}: agents[{a}].frames: expected {num_frames} frames")
         for t, frame in enumerate(frames):
             if frame is None:
                 continue
@@ -80,7 +85,7 @@ def _agents(record: dict[str, Any], time_us: int) -> AgentTracks:
             states[a, t, AgentIndex.WIDTH] = agent["width"]
             states[a, t, AgentIndex.HEIGHT] = agent["height"]
     return AgentTracks(
-        tokens=str_array(a["token"] for a in entries),
+        tokens=str_array(str(a["token"]) for a in entries),
         types=str_array(a["type"] for a in entries),
         time_us=times,
         states=states,
@@ -154,7 +159,7 @@ def record_to_inputs(record: dict[str, Any]) -> SceneInputs:
             lane_ids=str_array(str(r) for r in record["route_lane_ids"]),
             centerline=np.array(record["centerline"], dtype=np.float64).reshape(-1, 3),
         ),
-        agents=_agents(record, time_us),
+        agents=record_agents(record, time_us),
         past_agents=AgentTracks.empty(np.array([time_us + o for o in _PAST_DETECTION_OFFSETS_US], dtype=np.int64)),
         traffic_lights=traffic_lights,
         vehicle=VehicleParameters(),

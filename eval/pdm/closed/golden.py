@@ -12,12 +12,9 @@ from typing import Any
 import numpy as np
 
 from eval.pdm.frames import global_to_ego, poses_to_ego_states
-from eval.pdm.golden import iter_records
+from eval.pdm.golden import iter_records, record_agents
 from eval.pdm.inputs import (
-    AGENT_STATE_SIZE,
-    FRAME_INTERVAL_US,
     TRAJECTORY_INTERVAL_S,
-    AgentIndex,
     AgentTracks,
     EgoStates,
     FloatArray,
@@ -96,29 +93,6 @@ def _map_polygons(m: dict[str, Any]) -> MapPolygons:
     return MapPolygons(str_array(tokens), str_array(names), Polygons.from_exteriors(rings))
 
 
-def _agents(record: dict[str, Any], time_us: int) -> AgentTracks:
-    entries = record["agents"]
-    num_t = max((len(a["frames"]) for a in entries), default=1)
-    states = np.zeros((len(entries), num_t, AGENT_STATE_SIZE), dtype=np.float64)
-    valid = np.zeros((len(entries), num_t), dtype=bool)
-    for a, agent in enumerate(entries):
-        for t, frame in enumerate(agent["frames"]):
-            if frame is None:
-                continue
-            valid[a, t] = True
-            states[a, t, : AgentIndex.VELOCITY_Y + 1] = frame
-            states[a, t, AgentIndex.LENGTH] = agent["length"]
-            states[a, t, AgentIndex.WIDTH] = agent["width"]
-            states[a, t, AgentIndex.HEIGHT] = agent["height"]
-    return AgentTracks(
-        tokens=str_array(str(a["token"]) for a in entries),
-        types=str_array(a["type"] for a in entries),
-        time_us=time_us + FRAME_INTERVAL_US * np.arange(num_t, dtype=np.int64),
-        states=states,
-        valid=valid,
-    )
-
-
 def _traffic_lights(record: dict[str, Any], time_us: int) -> TrafficLights:
     keyframes = record["traffic_lights"]["keyframes"]
     ids: list[str] = []
@@ -158,7 +132,7 @@ def record_to_inputs(record: dict[str, Any]) -> SceneInputs:
         map=_map_polygons(record["map"]),
         lanes=lanes,
         route=Route(str_array(str(r) for r in record["route_roadblock_ids"]), str_array([]), first),
-        agents=_agents(record, time_us),
+        agents=record_agents(record, time_us, None),
         past_agents=AgentTracks.empty(initial.time_us),
         traffic_lights=lights,
         vehicle=VehicleParameters(),
