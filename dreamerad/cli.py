@@ -30,6 +30,9 @@ GROUPS: dict[str, GroupRef] = {
     "latents": GroupRef(
         "dreamerad_models.commands", "latents", "Encode scene frames into latent shards with a trained autoencoder (torch)."
     ),
+    "imagine": GroupRef(
+        "dreamerad_models.imagine", "imagine_command", "Decode a world-model rollout beside the ground truth (torch, extra viz)."
+    ),
     "train": GroupRef(
         "dreamerad_models.commands", "train", "Train the BEV autoencoder and the shortcut-forcing world model (torch)."
     ),

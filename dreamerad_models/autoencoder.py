@@ -82,9 +82,11 @@ class Autoencoder(nn.Module):
         return self.decode(self.encode(raster))
 
 
-def reconstruction_loss(logits: torch.Tensor, raster: torch.Tensor) -> torch.Tensor:
-    """Scalar binary cross-entropy of logits ``[B, 6, H, W]`` against the raster's occupancy."""
-    return F.binary_cross_entropy_with_logits(logits, Autoencoder.normalise(raster))
+def reconstruction_loss(logits: torch.Tensor, raster: torch.Tensor, positive_weight: float = 1.0) -> torch.Tensor:
+    """Scalar binary cross-entropy of logits ``[B, 6, H, W]`` against the raster's occupancy; occupied pixels
+    weigh ``positive_weight`` (> 1 keeps small, sparse objects such as agents from vanishing)."""
+    weight = torch.tensor(positive_weight, dtype=logits.dtype, device=logits.device)
+    return F.binary_cross_entropy_with_logits(logits, Autoencoder.normalise(raster), pos_weight=weight)
 
 
 def tiny() -> AutoencoderConfig:

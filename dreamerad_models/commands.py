@@ -3,11 +3,13 @@ functions in ``train_autoencoder`` and ``train_world_model``."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import click
 
 from dreamerad_models import autoencoder, world_model
+from dreamerad_models.commands_reward import reward_model_command
 from dreamerad_models.train_autoencoder import AutoencoderTrainConfig, encode_latents, train_autoencoder
 from dreamerad_models.train_world_model import WorldModelTrainConfig, train_world_model
 
@@ -41,24 +43,54 @@ def train_autoencoder_command(
 @click.option("--latents", type=_PATH, required=True, help="Latent shard directory (datasets.md, latent shards).")
 @click.option("--out", type=_PATH, required=True, help="Checkpoint file (.pt).")
 @click.option("--preset", type=click.Choice(sorted(world_model.PRESETS)), default="tiny", show_default=True)
-@click.option("--steps", type=int, default=200, show_default=True)
-@click.option("--batch-size", type=int, default=16, show_default=True)
+@click.option("--flow-steps", type=int, default=50, show_default=True, help="Stage 1: flow-matching steps (d = d_min).")
+@click.option("--shortcut-steps", type=int, default=150, show_default=True, help="Stage 2: shortcut-forcing steps.")
+@click.option("--k-max", type=int, default=None, help="K_max (largest step count); default: the preset's.")
+@click.option("--batch-size", type=int, default=16, show_default=True, help="Clips per step and process.")
 @click.option("--lr", "learning_rate", type=float, default=3e-4, show_default=True)
+@click.option("--bootstrap-fraction", type=float, default=1.0, show_default=True,
+              help="Share of each stage-2 batch drawing d from the whole grid (paper 1.0; shortcut-models 0.125).")
+@click.option("--ema-decay", type=float, default=None, help="EMA teacher with this decay (default: the network itself).")
+@click.option("--bf16", is_flag=True, help="Autocast to bfloat16 on the training device.")
+@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 def train_world_model_command(
-    latents: Path, out: Path, preset: str, steps: int, batch_size: int, learning_rate: float, seed: int
+    latents: Path, out: Path, preset: str, flow_steps: int, shortcut_steps: int, k_max: int | None, batch_size: int,
+    learning_rate: float, bootstrap_fraction: float, ema_decay: float | None, bf16: bool, device: str, seed: int,
 ) -> None:
-    """Train the shortcut-forcing world model on LATENTS."""
-    run = train_world_model(latents, out, preset, WorldModelTrainConfig(steps=steps, batch_size=batch_size, learning_rate=learning_rate, seed=seed))
-    click.echo(f"{run.checkpoint}: loss {run.losses[0]:.4f} -> {run.losses[-1]:.4f} over {len(run.losses)} steps")
+    """Train the shortcut-forcing world model on LATENTS (under torchrun: DDP, rank 0 saves)."""
+    config = WorldModelTrainConfig(
+        flow_steps=flow_steps, shortcut_steps=shortcut_steps, batch_size=batch_size, learning_rate=learning_rate,
+        bootstrap_fraction=bootstrap_fraction, ema_decay=ema_decay, bf16=bf16, device=device, seed=seed,
+    )
+    model_config = None
+    if k_max is not None:
+        try:
+            model_config = dataclasses.replace(world_model.PRESETS[preset](), max_steps=k_max)
+            model_config.validate()
+        except ValueError as exc:
+            raise ValueError(f"--k-max: {exc}") from None
+    run = train_world_model(latents, out, preset, config, model_config)
+    if run.checkpoint is not None:
+        click.echo(f"{run.checkpoint}: loss {run.losses[0]:.4f} -> {run.losses[-1]:.4f} over {len(run.losses)} steps "
+                   f"({flow_steps} flow matching + {shortcut_steps} shortcut forcing)")
 
 
 @click.command("latents")
 @click.option("--scenes", type=_PATH, required=True, help="Scene shard directory.")
 @click.option("--autoencoder", "checkpoint", type=_PATH, required=True, help="Autoencoder checkpoint (.pt).")
 @click.option("--out", type=_PATH, required=True, help="Latent shard directory to write.")
+@click.option("--vocab", "vocabulary", type=_PATH, default=None, help="Vocabulary .npy the labels index (with --labels).")
+@click.option("--labels", "labels_dir", type=_PATH, default=None, help="Label shards: add a clip per valid candidate.")
+@click.option("--max-candidates", type=int, default=None, help="Keep the first N valid candidates of each scene.")
 @click.option("--shard-size", type=int, default=4096, show_default=True, help="Rows (frames) per shard.")
-def latents(scenes: Path, checkpoint: Path, out: Path, shard_size: int) -> None:
-    """Encode every frame (-1.5 s .. 4 s) of SCENES into latent shards."""
-    rows = encode_latents(scenes, checkpoint, out, shard_size)
+def latents(
+    scenes: Path, checkpoint: Path, out: Path, vocabulary: Path | None, labels_dir: Path | None,
+    max_candidates: int | None, shard_size: int,
+) -> None:
+    """Encode every frame (-1.5 s .. 4 s) of SCENES, and of each label candidate, into latent shards."""
+    rows = encode_latents(scenes, checkpoint, out, shard_size, vocabulary, labels_dir, max_candidates)
     click.echo(f"{out}: {rows} latent rows")
+
+
+train.add_command(reward_model_command)

@@ -46,30 +46,49 @@ def _expand(values: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
     return values.reshape(values.shape[0], *([1] * (like.dim() - 1)))
 
 
-def sample_step_and_time(batch: int, k_max: int, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    """(d [B], t [B]): d ~ 1 / U{1, 2, 4, ..., K_max}, then t ~ U{0, d, 2d, ..., 1 - d} (float32, CPU)."""
+def check_bootstrap_fraction(fraction: float) -> float:
+    """``fraction`` in [0, 1]; ValueError naming the option otherwise."""
+    if not 0.0 <= fraction <= 1.0:
+        raise ValueError(f"bootstrap fraction must lie in [0, 1], got {fraction}")
+    return float(fraction)
+
+
+def sample_step_and_time(
+    batch: int, k_max: int, generator: torch.Generator | None = None, bootstrap_fraction: float = 1.0
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(d [B], t [B]): d ~ 1 / U{1, 2, 4, ..., K_max} for the first ``round(bootstrap_fraction * B)`` samples and
+    d = d_min = 1 / K_max for the rest, then t ~ U{0, d, 2d, ..., 1 - d} (float32, CPU)."""
     counts = torch.tensor(step_counts(k_max), dtype=torch.float32)
     k = counts[torch.randint(len(counts), (batch,), generator=generator)]
+    k[int(round(check_bootstrap_fraction(bootstrap_fraction) * batch)) :] = float(k_max)
     d = 1.0 / k
     t = torch.floor(torch.rand(batch, generator=generator) * k).clamp(max=k - 1) * d
     return d, t
 
 
 def shortcut_targets(
-    velocity: VelocityFn, x1: torch.Tensor, k_max: int, generator: torch.Generator | None = None
+    velocity: VelocityFn,
+    x1: torch.Tensor,
+    k_max: int,
+    generator: torch.Generator | None = None,
+    bootstrap_fraction: float = 1.0,
 ) -> ShortcutTargets:
-    """Inputs and targets for ``E[w(t) || phi(x_t, t, d) - v_target ||^2]`` from clean latents ``x1`` [B, ...]."""
+    """Inputs and targets for ``E[w(t) || phi(x_t, t, d) - v_target ||^2]`` from clean latents ``x1`` [B, ...].
+
+    ``velocity`` is the teacher (the trained network itself in the paper, or an EMA copy); ``bootstrap_fraction``
+    of the batch draws d from the whole grid (1: the paper's shortcut forcing; 0: plain flow matching, stage 1).
+    """
     batch, device = x1.shape[0], x1.device
     # 1. x_0 ~ N(0, I) and x_t = t x_1 + (1 - t) x_0.
     x0 = torch.randn(x1.shape, generator=generator, dtype=x1.dtype).to(device)
     # 2. d ~ 1 / U{1, 2, 4, ..., K_max}, t ~ U{0, d, ..., 1 - d}; d_min = 1 / K_max.
-    d, t = (v.to(device=device, dtype=x1.dtype) for v in sample_step_and_time(batch, k_max, generator))
+    d, t = (v.to(device=device, dtype=x1.dtype) for v in sample_step_and_time(batch, k_max, generator, bootstrap_fraction))
     x_t = _expand(t, x1) * x1 + (1 - _expand(t, x1)) * x0
     d_min = 1.0 / k_max
     is_flow = d <= d_min
     # 3. d = d_min: the flow-matching velocity v = x_1 - x_0.
     v_target = x1 - x0
-    # 4. d > d_min: two teacher half-steps with the same network, target sg((v_1 + v_2) / 2).
+    # 4. d > d_min: two teacher half-steps, target sg((v_1 + v_2) / 2).
     if not bool(is_flow.all()):
         with torch.no_grad():
             half = d / 2
@@ -77,7 +96,7 @@ def shortcut_targets(
             x_mid = x_t + v1 * _expand(half, x_t)
             v2 = velocity(x_mid, t + half, half)
             v_teacher = (v1 + v2) / 2
-        v_target = torch.where(_expand(is_flow, x1), v_target, v_teacher)
+        v_target = torch.where(_expand(is_flow, x1), v_target, v_teacher.to(v_target.dtype))
     # 5. w(t) = 0.9 t + 0.1.
     weight = WEIGHT_SLOPE * t + WEIGHT_FLOOR
     return ShortcutTargets(x_t=x_t, t=t, d=d, v_target=v_target.detach(), weight=weight, is_flow=is_flow)
@@ -85,7 +104,7 @@ def shortcut_targets(
 
 def shortcut_loss(prediction: torch.Tensor, targets: ShortcutTargets) -> torch.Tensor:
     """Scalar ``mean_B[w(t) * mean((phi - v_target)^2)]`` for ``prediction`` [B, ...] = phi(x_t, t, d)."""
-    per_sample = (prediction - targets.v_target).pow(2).flatten(1).mean(dim=1)
+    per_sample = (prediction.float() - targets.v_target.float()).pow(2).flatten(1).mean(dim=1)
     return (targets.weight * per_sample).mean()
 
 

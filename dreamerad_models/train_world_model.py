@@ -1,8 +1,10 @@
-"""Train the Shortcut Forcing World Model on latent shards (DreamerAD's shortcut-forcing stage).
+"""Train the Shortcut Forcing World Model on latent shards, in the paper's two stages.
 
 Reads top to bottom: load every clip, draw (history window, next frame) pairs with teacher-forced history, build
-shortcut targets (``dreamerad_models.shortcut``), AdamW step on the weighted loss, save a checkpoint carrying the
-model and training configs beside the weights.
+shortcut targets (``dreamerad_models.shortcut``): stage 1 plain flow matching (every sample d = d_min), stage 2
+shortcut forcing; AdamW step on the weighted loss; optional EMA teacher; save a checkpoint carrying the model and
+training configs beside the weights. Under ``torchrun`` every rank trains on its own slice of each global batch
+with DDP (``dreamerad_models.distributed``) and rank 0 saves.
 """
 
 from __future__ import annotations
@@ -13,31 +15,66 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn as nn
 
-from dreamerad_models.checkpoint import load_checkpoint, optimiser_step, save_checkpoint
 from dreamerad_data.latents import HISTORY_FRAMES, read_latent_clips
-from dreamerad_models.shortcut import shortcut_loss, shortcut_targets
+from dreamerad_models.checkpoint import load_checkpoint, optimiser_step, save_checkpoint
+from dreamerad_models.distributed import DistributedContext, barrier, init_from_env, rank_slice, shutdown, wrap
+from dreamerad_models.ema import ema_copy, ema_update
+from dreamerad_models.shortcut import check_bootstrap_fraction, shortcut_loss, shortcut_targets
 from dreamerad_models.world_model import PRESETS, WorldModel, WorldModelConfig, config_from_dict, config_to_dict
 
 
 @dataclass(frozen=True)
 class WorldModelTrainConfig:
-    """Optimiser settings (paper: AdamW, lr 3e-5, weight decay 5e-2, batch 128 on 32 GPUs)."""
+    """Schedule, optimiser and precision (paper: AdamW, lr 3e-5, weight decay 5e-2, batch 128 on 32 GPUs).
 
-    steps: int = 200
+    Stage 1 runs ``flow_steps`` steps of flow matching (every sample d = d_min), stage 2 ``shortcut_steps`` steps
+    of shortcut forcing. Paper defaults: the teacher is the trained network itself (``ema_decay`` None) and every
+    stage-2 sample draws d from the whole grid (``bootstrap_fraction`` 1.0), so every d > d_min sample gets the
+    teacher target. kvfrans/shortcut-models choices: ``ema_decay`` 0.999 (EMA teacher), ``bootstrap_fraction``
+    0.125 (the rest of the batch flow matching). ``batch_size`` is per process; ``bf16`` autocasts to bfloat16 on
+    the training device; ``device`` "auto" takes CUDA when available.
+    """
+
+    flow_steps: int = 50
+    shortcut_steps: int = 150
     batch_size: int = 16
     learning_rate: float = 3e-4
     weight_decay: float = 5e-2
+    bootstrap_fraction: float = 1.0
+    ema_decay: float | None = None
+    bf16: bool = False
+    device: str = "auto"
     seed: int = 0
     threads: int = 2
+
+    @property
+    def steps(self) -> int:
+        """Both stages."""
+        return self.flow_steps + self.shortcut_steps
+
+    def validate(self) -> None:
+        """Non-negative stage lengths with at least one step, positive batch, fraction in [0, 1], decay in [0, 1)."""
+        if self.flow_steps < 0 or self.shortcut_steps < 0 or self.steps < 1:
+            raise ValueError(f"--flow-steps and --shortcut-steps must be >= 0 with >= 1 in all, got "
+                             f"{self.flow_steps}, {self.shortcut_steps}")
+        if self.batch_size < 1:
+            raise ValueError(f"--batch-size must be >= 1, got {self.batch_size}")
+        check_bootstrap_fraction(self.bootstrap_fraction)
+        if self.ema_decay is not None and not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"--ema-decay must lie in [0, 1), got {self.ema_decay}")
 
 
 @dataclass(frozen=True)
 class WorldModelRun:
-    """What a training run produced: the checkpoint path and the loss at each step."""
+    """What a training run produced: the checkpoint path (None on ranks other than 0), the loss at each step (this
+    rank's batch), the stage of each step ("flow" or "shortcut") and the trained model (eval mode)."""
 
-    checkpoint: Path
+    checkpoint: Path | None
     losses: tuple[float, ...]
+    stages: tuple[str, ...]
+    model: WorldModel
 
 
 @dataclass(frozen=True)
@@ -59,12 +96,24 @@ def load_clips(directory: str | Path) -> tuple[torch.Tensor, torch.Tensor]:
     return latents, actions
 
 
+def sample_pairs(num_clips: int, num_frames: int, batch_size: int, history: int, generator: torch.Generator) -> torch.Tensor:
+    """Random (clip, predicted frame index) pairs ``[B, 2]`` int64; frame indices in [history, num_frames)."""
+    clip = torch.randint(num_clips, (batch_size,), generator=generator)
+    nxt = torch.randint(history, num_frames, (batch_size,), generator=generator)
+    return torch.stack([clip, nxt], dim=1)
+
+
+def gather_batch(latents: torch.Tensor, actions: torch.Tensor, pairs: torch.Tensor, history: int) -> ClipBatch:
+    """Pairs ``[B, 2]`` -> the ``history`` frames before each predicted frame, their actions, and the frame."""
+    pairs = pairs.to(latents.device)
+    clip, nxt = pairs[:, 0], pairs[:, 1]
+    window = nxt[:, None] - history + torch.arange(history, device=latents.device)[None]
+    return ClipBatch(history=latents[clip[:, None], window], actions=actions[clip[:, None], window], target=latents[clip, nxt])
+
+
 def sample_batch(latents: torch.Tensor, actions: torch.Tensor, batch_size: int, history: int, generator: torch.Generator) -> ClipBatch:
     """Random clips and random next frames 1..8: the ``history`` frames before each, their actions, the frame."""
-    clip = torch.randint(latents.shape[0], (batch_size,), generator=generator)
-    nxt = torch.randint(history, latents.shape[1], (batch_size,), generator=generator)  # index of the predicted frame
-    window = nxt[:, None] - history + torch.arange(history)[None]
-    return ClipBatch(history=latents[clip[:, None], window], actions=actions[clip[:, None], window], target=latents[clip, nxt])
+    return gather_batch(latents, actions, sample_pairs(latents.shape[0], latents.shape[1], batch_size, history, generator), history)
 
 
 def check_shapes(config: WorldModelConfig, latents: torch.Tensor) -> None:
@@ -74,33 +123,99 @@ def check_shapes(config: WorldModelConfig, latents: torch.Tensor) -> None:
         raise ValueError(f"--preset expects latents [L, C] = {list(shape)}, the shards hold {list(latents.shape[2:])}")
 
 
+def stage_at(step: int, train: WorldModelTrainConfig) -> str:
+    """"flow" for the first ``flow_steps`` steps (stage 1), then "shortcut" (stage 2)."""
+    return "flow" if step < train.flow_steps else "shortcut"
+
+
+def bootstrap_fraction_at(step: int, train: WorldModelTrainConfig) -> float:
+    """Share of the batch drawing d from the whole grid at ``step``: 0 in stage 1, ``bootstrap_fraction`` after."""
+    return 0.0 if stage_at(step, train) == "flow" else train.bootstrap_fraction
+
+
+def noise_generator(seed: int, rank: int) -> torch.Generator:
+    """The generator of x_0, d and t of one rank: seeded by (seed, rank), so ranks draw different noise."""
+    return torch.Generator().manual_seed(int(np.random.SeedSequence([seed, rank]).generate_state(1)[0]))
+
+
+class ShortcutObjective(nn.Module):
+    """The training loss as one forward pass (what DDP wraps): a ClipBatch -> scalar weighted shortcut loss; the
+    condition F is computed once and shared by the student and, without an EMA teacher, the teacher."""
+
+    def __init__(self, model: WorldModel) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(
+        self,
+        history: torch.Tensor,
+        actions: torch.Tensor,
+        target: torch.Tensor,
+        bootstrap_fraction: float,
+        generator: torch.Generator,
+        teacher: WorldModel | None = None,
+    ) -> torch.Tensor:
+        cond = self.model.condition(history, actions)
+        if teacher is None:
+            teacher_fn = self.model.velocity_fn(cond)
+        else:
+            with torch.no_grad():
+                teacher_fn = teacher.velocity_fn(teacher.condition(history, actions))
+        targets = shortcut_targets(teacher_fn, target, self.model.config.max_steps, generator, bootstrap_fraction)
+        return shortcut_loss(self.model.velocity(targets.x_t, targets.t, targets.d, cond), targets)
+
+
 def train_world_model(
-    latents_dir: str | Path, out: str | Path, preset: str = "tiny", train: WorldModelTrainConfig = WorldModelTrainConfig()
+    latents_dir: str | Path,
+    out: str | Path,
+    preset: str = "tiny",
+    train: WorldModelTrainConfig = WorldModelTrainConfig(),
+    model_config: WorldModelConfig | None = None,
+    context: DistributedContext | None = None,
 ) -> WorldModelRun:
-    """Train the ``preset`` SF-WM on ``latents_dir`` for ``train.steps`` steps; save ``out``; return the losses."""
+    """Train the ``preset`` SF-WM (or ``model_config``) on ``latents_dir``: ``train.flow_steps`` flow-matching steps,
+    then ``train.shortcut_steps`` shortcut-forcing steps; rank 0 saves ``out``; returns the losses.
+
+    ``context`` defaults to ``init_from_env(train.device)`` (torchrun's environment, or one process)."""
     if preset not in PRESETS:
         raise ValueError(f"--preset must be one of {sorted(PRESETS)}, got {preset!r}")
+    train.validate()
+    ctx = init_from_env(train.device) if context is None else context
     torch.set_num_threads(train.threads)
     torch.manual_seed(train.seed)
-    generator = torch.Generator().manual_seed(train.seed)
-    # 1. Data: every clip in memory.
-    config = PRESETS[preset]()
-    latents, actions = load_clips(latents_dir)
-    check_shapes(config, latents)
-    # 2. Model and optimiser.
-    model = WorldModel(config)
-    optimiser = torch.optim.AdamW(model.parameters(), lr=train.learning_rate, weight_decay=train.weight_decay)
-    # 3. Loop: condition F, shortcut targets (teacher half-steps under no_grad), weighted loss.
-    losses = []
-    for _ in range(train.steps):
-        batch = sample_batch(latents, actions, train.batch_size, HISTORY_FRAMES, generator)
-        cond = model.condition(batch.history, batch.actions)
-        targets = shortcut_targets(model.velocity_fn(cond), batch.target, config.max_steps, generator)
-        loss = shortcut_loss(model.velocity(targets.x_t, targets.t, targets.d, cond), targets)
-        losses.append(optimiser_step(optimiser, loss))
-    # 4. Checkpoint with both configs.
-    path = save_checkpoint(out, model, config_to_dict(config), asdict(train))
-    return WorldModelRun(checkpoint=path, losses=tuple(losses))
+    data_generator = torch.Generator().manual_seed(train.seed)  # identical on every rank
+    generator = noise_generator(train.seed, ctx.rank)
+    try:
+        # 1. Data: every clip in memory, on the training device.
+        config = PRESETS[preset]() if model_config is None else model_config
+        latents, actions = load_clips(latents_dir)
+        check_shapes(config, latents)
+        latents, actions = latents.to(ctx.device), actions.to(ctx.device)
+        # 2. Model (same initial weights on every rank), EMA teacher, DDP wrapper, optimiser.
+        model = WorldModel(config).to(ctx.device)
+        teacher = None if train.ema_decay is None else ema_copy(model)
+        objective = wrap(ShortcutObjective(model), ctx)
+        optimiser = torch.optim.AdamW(model.parameters(), lr=train.learning_rate, weight_decay=train.weight_decay)
+        # 3. Loop: stage 1 flow matching, stage 2 shortcut forcing; each rank its slice of the global batch.
+        losses, stages = [], []
+        for step in range(train.steps):
+            pairs = sample_pairs(latents.shape[0], latents.shape[1], train.batch_size * ctx.world_size,
+                                 HISTORY_FRAMES, data_generator)
+            batch = gather_batch(latents, actions, rank_slice(pairs, ctx), HISTORY_FRAMES)
+            with torch.autocast(ctx.device.type, dtype=torch.bfloat16, enabled=train.bf16):
+                loss = objective(batch.history, batch.actions, batch.target, bootstrap_fraction_at(step, train),
+                                 generator, teacher)
+            losses.append(optimiser_step(optimiser, loss))
+            stages.append(stage_at(step, train))
+            if teacher is not None and train.ema_decay is not None:
+                ema_update(teacher, model, train.ema_decay)
+        # 4. Checkpoint with both configs (rank 0 only).
+        path = save_checkpoint(out, model, config_to_dict(config), asdict(train)) if ctx.is_main else None
+        barrier(ctx)
+    finally:
+        if context is None:
+            shutdown(ctx)
+    return WorldModelRun(checkpoint=path, losses=tuple(losses), stages=tuple(stages), model=model.eval())
 
 
 def load_world_model(path: str | Path) -> tuple[WorldModel, dict[str, Any]]:

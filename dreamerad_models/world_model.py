@@ -242,10 +242,17 @@ class WorldModel(nn.Module):
 
     @torch.no_grad()
     def rollout(
-        self, latents: torch.Tensor, actions: torch.Tensor, steps: int = 1, generator: torch.Generator | None = None
+        self,
+        latents: torch.Tensor,
+        actions: torch.Tensor,
+        steps: int = 1,
+        generator: torch.Generator | None = None,
+        step_input: float | None = None,
     ) -> torch.Tensor:
         """``Z [B, P, L, C]`` history and ``A [B, P + F - 1, 3]`` actions (frame -P+1 .. F-1, each to the next
-        frame) -> ``[B, F, L, C]`` predicted future latents, each frame in ``steps`` Euler steps."""
+        frame) -> ``[B, F, L, C]`` predicted future latents, each frame in ``steps`` Euler steps. The network is
+        told the step size d = 1 / steps, or ``step_input`` when given (a plain flow-matching model only ever saw
+        d = d_min, so it is sampled with ``step_input = 1 / K_max`` whatever the Euler step)."""
         cfg = self.config
         if steps not in step_counts(cfg.max_steps):
             raise ValueError(f"steps must be one of {step_counts(cfg.max_steps)}, got {steps}")
@@ -256,10 +263,20 @@ class WorldModel(nn.Module):
         for k in range(frames):
             cond = self.condition(window, actions[:, k : k + p])
             noise = torch.randn(latents[:, 0].shape, generator=generator, dtype=latents.dtype).to(latents.device)
-            nxt = integrate(self.velocity_fn(cond), noise, steps)
+            velocity = self.velocity_fn(cond)
+            if step_input is not None:
+                velocity = _fixed_step_input(velocity, step_input)
+            nxt = integrate(velocity, noise, steps)
             future.append(nxt)
             window = torch.cat([window[:, 1:], nxt[:, None]], dim=1)
         return torch.stack(future, dim=1)
+
+
+def _fixed_step_input(
+    velocity: Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor], d_input: float
+) -> Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]:
+    """phi that ignores the requested step size and is always told ``d_input``."""
+    return lambda x_t, t, d: velocity(x_t, t, torch.full_like(d, d_input))
 
 
 def tiny() -> WorldModelConfig:

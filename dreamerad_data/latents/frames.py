@@ -1,17 +1,19 @@
 """A scene's twelve 2 Hz frames (-1.5 s .. 4 s) as global ego poses, per-frame actions and BEV rasters (numpy).
 
 History poses come from the logged past (nearest state in time, clamped to the earliest one); future poses from
-the human future. Rasters show the map from each frame's pose; agents are drawn at the matching scoring frame
-for the future and at t = 0 for the history (scoring frames start at the planning frame).
+the human future, or for a vocabulary candidate from its LQR + bicycle simulated states (``eval.pdm.simulate``, the
+states its labels score) taken every 0.5 s. Rasters show the map from each frame's pose; agents are drawn at the
+matching scoring frame for the future and at t = 0 for the history (scoring frames start at the planning frame).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from dreamerad_data.latents.schema import FRAME_INTERVAL_S, FRAMES
+from dreamerad_data.latents.schema import FRAME_INTERVAL_S, FRAMES, HISTORY_FRAMES
 from dreamerad_data.render.raster import RasterConfig, UInt8Array, rasterize_bev
 from eval.pdm.inputs import FloatArray, SceneInputs
+from eval.pdm.simulate import simulate
 
 #: Scoring frames (0.1 s) per latent frame (0.5 s).
 _SCORING_FRAMES_PER_FRAME = 5
@@ -60,3 +62,42 @@ def frame_rasters(inputs: SceneInputs, poses: FloatArray, config: RasterConfig) 
     return np.stack(
         [rasterize_bev(inputs, poses[i], max(f, 0) * _SCORING_FRAMES_PER_FRAME, config) for i, f in enumerate(FRAMES)]
     )
+
+
+def poses_to_frame_actions(history_actions: FloatArray, future_poses: FloatArray) -> FloatArray:
+    """History actions ``[3, 3]`` (frames -3..-1) and ego-frame future poses ``[8, 3]`` (0.5 .. 4 s, relative to
+    the planning frame) -> actions ``[12, 3]`` of frames -3..8 (last row 0), as ``frame_actions`` would give."""
+    history_actions = np.asarray(history_actions, dtype=np.float64)
+    future_poses = np.asarray(future_poses, dtype=np.float64)
+    future = len(FRAMES) - HISTORY_FRAMES
+    if history_actions.shape != (HISTORY_FRAMES - 1, 3):
+        raise ValueError(f"history_actions: expected shape ({HISTORY_FRAMES - 1}, 3), got {history_actions.shape}")
+    if future_poses.shape != (future, 3):
+        raise ValueError(f"future_poses: expected shape ({future}, 3), got {future_poses.shape}")
+    poses = np.concatenate([np.zeros((1, 3)), future_poses], axis=0)
+    return np.concatenate([history_actions, relative(poses[:-1], poses[1:]), np.zeros((1, 3))], axis=0)
+
+
+def simulate_candidates(inputs: SceneInputs, poses: FloatArray) -> FloatArray:
+    """Ego-frame candidates ``poses [P, 8, 3]`` at 0.5 s -> LQR + bicycle simulated states ``[P, 41, 11]`` (global,
+    0.1 s, StateIndex order), exactly as ``eval.pdm.score`` (and so the labels) simulate them."""
+    return simulate(inputs.initial_state, inputs.time_us, np.asarray(poses, dtype=np.float64), FRAME_INTERVAL_S,
+                    vehicle=inputs.vehicle, token=inputs.token)
+
+
+def candidate_frame_poses(history_poses: FloatArray, simulated_states: FloatArray) -> FloatArray:
+    """Global poses of frames -3..0 ``[4, 3]`` and simulated states ``[P, 41, 11]`` -> global poses ``[P, 12, 3]``:
+    the shared history, then the simulated rear axle at 0.5, 1.0, ..., 4.0 s."""
+    if history_poses.shape != (HISTORY_FRAMES, 3):
+        raise ValueError(f"history_poses: expected shape ({HISTORY_FRAMES}, 3), got {history_poses.shape}")
+    future = simulated_states[:, _SCORING_FRAMES_PER_FRAME :: _SCORING_FRAMES_PER_FRAME, :3]
+    if future.shape[1] != len(FRAMES) - HISTORY_FRAMES:
+        raise ValueError(f"simulated_states: {simulated_states.shape[1]} states give {future.shape[1]} frames at "
+                         f"{FRAME_INTERVAL_S} s, expected {len(FRAMES) - HISTORY_FRAMES}")
+    return np.concatenate([np.broadcast_to(history_poses, (future.shape[0], HISTORY_FRAMES, 3)), future], axis=1)
+
+
+def future_rasters(inputs: SceneInputs, poses: FloatArray, config: RasterConfig) -> UInt8Array:
+    """BEV rasters ``[8, 6, H, W]`` uint8 of frames 1..8 from their global poses ``[8, 3]``."""
+    future = [f for f in FRAMES if f > 0]
+    return np.stack([rasterize_bev(inputs, poses[i], f * _SCORING_FRAMES_PER_FRAME, config) for i, f in enumerate(future)])

@@ -34,13 +34,14 @@ def test_latents_from_scenes_have_the_tiny_shape(latent_dir):
 
 
 def test_a_few_steps_lower_the_loss_and_the_checkpoint_carries_configs(latent_dir, tmp_path):
-    config = WorldModelTrainConfig(steps=30, batch_size=16, learning_rate=1e-3, seed=3)
+    config = WorldModelTrainConfig(flow_steps=10, shortcut_steps=20, batch_size=16, learning_rate=1e-3, seed=3)
     run = train_world_model(latent_dir, tmp_path / "wm.pt", "tiny", config)
     assert _mean(run.losses[-5:]) < 0.8 * _mean(run.losses[:5])
     state = torch.load(run.checkpoint, weights_only=True)
     assert state["model_config"]["latent_tokens"] == 16 and state["train_config"]["seed"] == 3
     model, train_config = load_world_model(run.checkpoint)
-    assert train_config["steps"] == 30
+    assert (train_config["flow_steps"], train_config["shortcut_steps"]) == (10, 20)
+    assert run.stages == ("flow",) * 10 + ("shortcut",) * 20
     clip = next(read_latent_clips(latent_dir))
     history = torch.from_numpy(clip.latents[None, :4].astype("float32"))
     actions = torch.from_numpy(clip.actions[None, :11])
@@ -48,7 +49,7 @@ def test_a_few_steps_lower_the_loss_and_the_checkpoint_carries_configs(latent_di
 
 
 def test_training_is_seeded(latent_dir, tmp_path):
-    config = WorldModelTrainConfig(steps=3, batch_size=4, seed=7)
+    config = WorldModelTrainConfig(flow_steps=1, shortcut_steps=2, batch_size=4, seed=7)
     first = train_world_model(latent_dir, tmp_path / "a.pt", "tiny", config)
     second = train_world_model(latent_dir, tmp_path / "b.pt", "tiny", config)
     assert first.losses == second.losses
@@ -56,7 +57,7 @@ def test_training_is_seeded(latent_dir, tmp_path):
 
 def test_preset_of_another_latent_shape_names_the_flag(latent_dir, tmp_path):
     with pytest.raises(ValueError, match=r"--preset expects latents \[L, C\] = \[64, 16\]"):
-        train_world_model(latent_dir, tmp_path / "wm.pt", "base", WorldModelTrainConfig(steps=1))
+        train_world_model(latent_dir, tmp_path / "wm.pt", "base", WorldModelTrainConfig(flow_steps=1, shortcut_steps=0))
 
 
 def test_cli_trains_and_encodes(latent_dir, tmp_path):
@@ -66,5 +67,6 @@ def test_cli_trains_and_encodes(latent_dir, tmp_path):
     assert done.exit_code == 0, done.output
     done = runner.invoke(latents, ["--scenes", str(scenes), "--autoencoder", str(tmp_path / "ae.pt"), "--out", str(tmp_path / "l")])
     assert done.exit_code == 0 and "48 latent rows" in done.output, done.output
-    done = runner.invoke(train, ["world-model", "--latents", str(tmp_path / "l"), "--out", str(tmp_path / "wm.pt"), "--steps", "2"])
+    done = runner.invoke(train, ["world-model", "--latents", str(tmp_path / "l"), "--out", str(tmp_path / "wm.pt"), "--flow-steps", "1",
+                                   "--shortcut-steps", "1"])
     assert done.exit_code == 0 and "over 2 steps" in done.output, done.output

@@ -79,3 +79,27 @@ def test_autoencoder_tokens_match_the_world_model_preset(name):
     assert tokens.shape == (2, wm.latent_tokens, wm.latent_channels)
     assert model.decode(tokens).shape == (2, 6, 64, 64)
     assert autoencoder.config_from_dict(autoencoder.config_to_dict(cfg)) == cfg
+
+
+def test_rollout_step_input_replaces_the_step_size_the_network_is_told():
+    torch.manual_seed(0)
+    model = WorldModel(world_model.tiny())
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(0.05 * torch.randn_like(p))  # leave the zero init so that d reaches the output
+    history, actions = torch.randn(1, 4, 16, 8), torch.randn(1, 11, 3)
+
+    def run(steps, step_input=None):
+        return model.rollout(history, actions, steps, torch.Generator().manual_seed(1), step_input=step_input)
+
+    torch.testing.assert_close(run(4, 0.25), run(4))
+    assert not torch.allclose(run(1, 1 / 8), run(1))
+
+
+def test_reconstruction_loss_weighs_occupied_pixels():
+    raster = torch.zeros(1, 6, 2, 2, dtype=torch.uint8)
+    raster[0, 4, 0, 0] = 255  # one occupied pixel of 24
+    logits = torch.zeros(1, 6, 2, 2)  # every pixel costs log 2
+    log2 = torch.log(torch.tensor(2.0))
+    torch.testing.assert_close(autoencoder.reconstruction_loss(logits, raster), log2)
+    torch.testing.assert_close(autoencoder.reconstruction_loss(logits, raster, 5.0), log2 * (23 + 5) / 24)
