@@ -1,5 +1,6 @@
-"""Synthetic driving scenes (straight, curved and S-curved roads, signalised junctions, traffic, an IDM human with
-occasional rule-bending; previous frames and two-stage follow-ups), deterministic from a seed (docs/synthetic.md)."""
+"""Synthetic driving scenes (straight, curved and S-curved roads, signalised junctions on straight or curved
+approaches, IDM-driven traffic, an IDM human that turns through junction connectors and occasionally bends the rules;
+previous frames and two-stage follow-ups), deterministic from a seed (docs/synthetic.md)."""
 
 from dreamerad_data.synthetic.config import AgentConfig, EgoConfig, PlacementConfig, RoadConfig, SynthConfig
 from dreamerad_data.synthetic.generator import (

@@ -66,7 +66,7 @@ class JunctionConfig:
     #: Distance from the ego's front bumper to the stop line at t = 0 [m].
     approach_distance_m: tuple[float, float] = (6.0, 60.0)
     exit_length_m: tuple[float, float] = (60.0, 120.0)
-    arm_length_m: tuple[float, float] = (50.0, 90.0)
+    arm_length_m: tuple[float, float] = (70.0, 110.0)
     #: Urban speed limits (25, 30, 35 mph) [m/s].
     speed_limits_mps: tuple[float, ...] = US_SPEED_LIMITS_MPS[:3]
     #: Share of junction scenes with traffic lights.
@@ -102,6 +102,65 @@ class JunctionConfig:
     turning_start_m: tuple[float, float] = (0.0, 15.0)
     #: Parked cars and shoulder objects keep this far from the box [m].
     keep_clear_m: float = 10.0
+    #: Share of junction scenes whose approach road is curved (an arc ending this far before the stop line [m]).
+    curved_approach_probability: float = 0.35
+    curved_approach_end_m: tuple[float, float] = (15.0, 45.0)
+    curved_approach_radius_m: tuple[float, float] = (60.0, 200.0)
+    curved_approach_angle_rad: tuple[float, float] = (math.pi / 10.0, math.pi / 3.0)
+    #: The ego's route through the box: straight, left (4-way only, from the innermost lane) or right (curb lane).
+    ego_turns: tuple[str, ...] = ("straight", "left", "right")
+    ego_turn_weights: tuple[float, ...] = (0.4, 0.3, 0.3)
+    #: A turning ego starts closer to the line (front bumper to stop line at t = 0) [m], so that it turns within
+    #: the horizon more often.
+    turn_approach_distance_m: tuple[float, float] = (2.0, 20.0)
+    #: Lateral acceleration a turning driver accepts on the connector's quarter circle [m/s^2], the deceleration
+    #: it plans to reach that speed [m/s^2] and the one it starts braking at.
+    turn_lateral_accel_mps2: tuple[float, float] = (1.5, 2.5)
+    turn_decel_mps2: float = 2.0
+    turn_brake_onset_mps2: float = 0.8
+    #: Share of the turn's angle in each of the human's steering transitions (into and out of the turn).
+    turn_transition_share: float = 0.4
+    #: The turn path runs on this far past the end of the exit arm (stage-2 frames may drive it) [m].
+    turn_path_overrun_m: float = 60.0
+    #: Share of signalised scenes whose left-turn connectors stay red while the straight ones are green (a
+    #: left arrow that is off): the left-turning ego waits although straight traffic flows.
+    left_arrow_red_probability: float = 0.25
+    #: Oncoming vehicles turning left across the ego's path on a permissive green.
+    oncoming_left_turn_probability: float = 0.6
+    oncoming_left_turn_speed_mps: tuple[float, float] = (3.0, 5.5)
+    #: Their arc position on the connector at t = 0 [m] (< 0: before the oncoming stop line).
+    oncoming_left_turn_start_m: tuple[float, float] = (-4.0, 6.0)
+    #: Cross-road vehicles running their red while the ego axis is green.
+    red_light_runner_probability: float = 0.4
+    red_light_runner_speed_mps: tuple[float, float] = (8.0, 14.0)
+    #: Distance of the runner's front before the box at t = 0 [m].
+    red_light_runner_start_m: tuple[float, float] = (0.0, 20.0)
+    #: Crossing objects may sweep the ego's path only if the ego can stop this far before the box at this
+    #: deceleration [m], [m/s^2].
+    crossing_yield_spare_m: float = 3.0
+    crossing_yield_decel_mps2: float = 2.5
+
+
+@dataclass(frozen=True)
+class TrafficConfig:
+    """The IDM that drives leads, adjacent and oncoming vehicles and cars pulling out (``traffic.py``; NavSim
+    ``BatchIDMPolicy`` formula with Treiber's exponent 4)."""
+
+    idm_min_gap_m: float = 2.0
+    idm_headway_s: float = 1.2
+    idm_accel_max_mps2: float = 1.2
+    idm_comfort_decel_mps2: float = 2.5
+    idm_exponent: float = 4.0
+    #: Emergency braking limit [m/s^2].
+    idm_max_decel_mps2: float = 6.0
+    #: Never closer than this to the leader's back [m].
+    hard_min_gap_m: float = 1.0
+    #: A vehicle stops at a closing light if it can at this deceleration [m/s^2].
+    stop_decel_mps2: float = 3.0
+    #: Boxes whose back is at most this far behind a vehicle's front still lead it (touching, not passed) [m].
+    overlap_tolerance_m: float = 0.5
+    #: The traffic is rolled out to this world time (stage-2 frames end 8 s after the world's t = 0) [s].
+    horizon_s: float = 8.0
 
 
 @dataclass(frozen=True)
@@ -235,6 +294,19 @@ class AgentConfig:
     generic_size_m: tuple[tuple[float, float], ...] = ((0.4, 1.5), (0.4, 1.2), (0.3, 1.2))
     #: An object whose swept box (all frames) comes closer than this to an earlier one is dropped [m].
     swept_clearance_m: float = 0.5
+    #: A second, slower vehicle ahead of the adjacent-lane vehicle (which follows it by IDM).
+    adjacent_queue_probability: float = 0.4
+    adjacent_queue_gap_m: tuple[float, float] = (8.0, 30.0)
+    adjacent_queue_speed_factor: tuple[float, float] = (0.3, 0.7)
+    #: A lead in the ego lane closing up on a stopped vehicle ahead of it (``lead_queueing``).
+    lead_queue_probability: float = 0.4
+    #: A parked car pulling out of the curb into the curb lane (``pulling_out``).
+    pull_out_probability: float = 0.2
+    pull_out_start_s: tuple[float, float] = (0.0, 2.0)
+    pull_out_target_speed_mps: tuple[float, float] = (5.0, 10.0)
+    #: Distance along the road over which it moves from the curb to the lane centre [m].
+    pull_out_merge_m: tuple[float, float] = (10.0, 18.0)
+    pull_out_ahead_m: tuple[float, float] = (15.0, 60.0)
 
 
 @dataclass(frozen=True)
@@ -283,5 +355,6 @@ class SynthConfig:
     placement: PlacementConfig = field(default_factory=PlacementConfig)
     ego: EgoConfig = field(default_factory=EgoConfig)
     agents: AgentConfig = field(default_factory=AgentConfig)
+    traffic: TrafficConfig = field(default_factory=TrafficConfig)
     two_stage: TwoStageConfig = field(default_factory=TwoStageConfig)
     manoeuvre: ManoeuvreConfig = field(default_factory=ManoeuvreConfig)

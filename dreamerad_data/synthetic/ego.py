@@ -25,7 +25,7 @@ from dreamerad_data.synthetic.geometry import (
 from dreamerad_data.synthetic.roads import RoadLayout
 from dreamerad_data.synthetic.tracks import RoadFrameTracks
 from eval.pdm.frames import global_to_ego
-from eval.pdm.idm import IDMConfig, idm_acceleration
+from eval.pdm.idm import IDMConfig, idm_acceleration_scalar
 from eval.pdm.inputs import STATE_SIZE, EgoStates, FloatArray, StateIndex, VehicleParameters
 
 
@@ -64,10 +64,16 @@ def max_lane_curvature_1pm(layout: RoadLayout, d: float) -> float:
 
 
 def sample_ego_start(
-    rng: np.random.Generator, layout: RoadLayout, config: EgoConfig, vehicle: VehicleParameters
+    rng: np.random.Generator,
+    layout: RoadLayout,
+    config: EgoConfig,
+    vehicle: VehicleParameters,
+    lane_index: int | None = None,
 ) -> EgoStart:
-    """Lane, pose noise, speed (capped so that v^2 * curvature <= max lateral acceleration) and acceleration."""
-    lane_index = int(rng.integers(layout.num_forward_lanes))
+    """Lane (drawn unless ``lane_index`` is given), pose noise, speed (capped so that v^2 * curvature <= max
+    lateral acceleration) and acceleration. Fixed number of draws."""
+    drawn = int(rng.integers(layout.num_forward_lanes))
+    lane_index = drawn if lane_index is None else lane_index
     lane_offset = layout.forward_lane_offset_m(lane_index)
     s = float(rng.uniform(*config.rear_axle_s_m))
     room = (layout.lane_width_m - vehicle.width_m) / 2.0 - config.lane_edge_clearance_m
@@ -144,6 +150,55 @@ def ego_history(
     return initial, EgoStates(times, states)
 
 
+@dataclass(frozen=True)
+class CurveSpeed:
+    """Stretches of lane ``[start_ell_m[i], end_ell_m[i]]`` (the pieces of a turn) driven at most at
+    ``speed_mps[i]``; before each the driver brakes at the constant deceleration that reaches its speed at its start,
+    once that deceleration exceeds ``onset_mps2``."""
+
+    start_ell_m: tuple[float, ...]
+    end_ell_m: tuple[float, ...]
+    speed_mps: tuple[float, ...]
+    onset_mps2: float
+
+    @property
+    def last_ell_m(self) -> float:
+        """End of the last stretch [m]."""
+        return max(self.end_ell_m)
+
+    def target_mps(self, ell_m: float, desired_mps: float) -> float:
+        """``desired_mps`` capped by the stretches holding ``ell_m`` [m/s]."""
+        out = desired_mps
+        for start, end, speed in zip(self.start_ell_m, self.end_ell_m, self.speed_mps):
+            if start <= ell_m <= end:
+                out = min(out, speed)
+        return out
+
+    def max_start_speed_mps(self, ell_m: float, decel_mps2: float) -> float:
+        """Highest speed at ``ell_m`` from which ``decel_mps2`` reaches every stretch's speed at its start [m/s]."""
+        return min(
+            math.sqrt(speed**2 + 2.0 * decel_mps2 * max(start - ell_m, 0.0))
+            for start, end, speed in zip(self.start_ell_m, self.end_ell_m, self.speed_mps)
+            if end >= ell_m
+        ) if ell_m <= self.last_ell_m else math.inf
+
+    def limit_accel(self, ell_m: float, speed_mps: float, accel_mps2: float, step_s: float) -> float:
+        """``accel_mps2`` lowered to the stretches' braking needs at rear-axle position ``ell_m`` [m/s^2]; on a
+        stretch (or within one step of it) the speed comes down to its cap within ``step_s``."""
+        out = accel_mps2
+        for start, end, speed in zip(self.start_ell_m, self.end_ell_m, self.speed_mps):
+            if ell_m > end or speed_mps <= speed:
+                continue
+            room = start - ell_m
+            if room <= speed_mps * step_s:
+                out = min(out, (speed - speed_mps) / step_s)
+                continue
+            need = -(speed_mps**2 - speed**2) / (2.0 * room)
+            if need < -self.onset_mps2:
+                out = min(out, need)
+        return out
+
+
 def simulate_follower(
     layout: RoadLayout,
     ego: EgoStart,
@@ -151,11 +206,13 @@ def simulate_follower(
     config: EgoConfig,
     vehicle: VehicleParameters,
     frame_interval_s: float,
+    curve: CurveSpeed | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """IDM along the ego lane with the nearest object ahead in the ego's swath as leader -> (ell [T], speed [T]).
 
     An object blocks at frame k if its box reaches into the swath (ego width + margins) at any frame k ...
     k + ``block_lookahead_frames``. The follower never closes within ``hard_min_gap_m`` of a blocking object.
+    A ``curve`` (a turn) caps the speed on its stretches and makes the follower brake for them in time.
     """
     t = tracks.valid.shape[1]
     line, d_lane = layout.line, ego.lane_offset_m
@@ -201,11 +258,12 @@ def simulate_follower(
         leader = _nearest_ahead(backs[i], x)
         # eval.pdm.idm (NavSim's BatchIDMPolicy formula); nothing ahead: a leader at infinity.
         lead_x, lead_v = (backs[i][leader], alongs[i][leader]) if leader >= 0 else (math.inf, v)
-        accel = float(
-            idm_acceleration(
-                x + front, v, lead_x, lead_v, 0.0, v0, params, brake_limit_mps2=config.idm_max_decel_mps2
-            )
+        target = v0 if curve is None else curve.target_mps(x, v0)
+        accel = idm_acceleration_scalar(
+            x + front, v, lead_x, lead_v, target, params, brake_limit_mps2=config.idm_max_decel_mps2
         )
+        if curve is not None:
+            accel = curve.limit_accel(x, v, accel, dt)
         v_next = v + accel * dt
         if v_next < 0.0:
             x_next, v_next = x + (v * v / (-2.0 * accel) if accel < 0 else 0.0), 0.0

@@ -20,11 +20,26 @@ import numpy as np
 from dreamerad_data.scene import Provenance, Scene, SceneIdentity
 from dreamerad_data.synthetic.agents import sample_agents
 from dreamerad_data.synthetic.config import PlacementConfig, SynthConfig
-from dreamerad_data.synthetic.ego import EgoStart, ego_history, human_future_poses, sample_ego_start, simulate_follower
-from dreamerad_data.synthetic.geometry import Placement, s_at_lane_length
-from dreamerad_data.synthetic.junctions import build_junction_map, sample_junction
+from dreamerad_data.synthetic.ego import (
+    CurveSpeed,
+    EgoStart,
+    ego_history,
+    human_future_poses,
+    sample_ego_start,
+    simulate_follower,
+)
+from dreamerad_data.synthetic.geometry import Placement, ReferenceLine, lane_length, s_at_lane_length
+from dreamerad_data.synthetic.junctions import (
+    Junction,
+    TurnGeometry,
+    build_junction_map,
+    ego_turn_geometry,
+    junction_route,
+    sample_junction,
+)
 from dreamerad_data.synthetic.manoeuvres import plan_manoeuvre, without_tracks
-from dreamerad_data.synthetic.signals import cap_for_stop_line, sample_signals, stop_line_blocker
+from dreamerad_data.synthetic.paths import line_pieces_before, reframe_tracks, turn_path_line
+from dreamerad_data.synthetic.signals import cap_for_stop_line, for_connector, sample_signals, stop_line_blocker
 from dreamerad_data.synthetic.roads import (
     RoadLayout,
     RoadMap,
@@ -50,7 +65,7 @@ from eval.pdm.inputs import (
 )
 
 #: Generator name and version recorded in every scene's provenance.
-GENERATOR_NAME: str = "dreamerad_data.synthetic v2"
+GENERATOR_NAME: str = "dreamerad_data.synthetic v3"
 #: Past detections are at these offsets from the planning frame [s].
 PAST_AGENT_OFFSETS_S: tuple[float, ...] = (-1.5, -1.0, -0.5)
 #: The default configuration (frozen, so safe to share).
@@ -95,6 +110,8 @@ def _layout_tags(layout: RoadLayout) -> list[str]:
         tags.append("oncoming_lanes")
     if layout.median_m > 0.0:
         tags.append("median")
+    if layout.kind.startswith("junction") and np.any(layout.line.curvature_1pm):
+        tags.append("curved_approach")
     if not math.isfinite(layout.speed_limit_mps):
         tags.append("speed_limit_missing")
     return tags
@@ -128,6 +145,13 @@ class FrameEnd:
     ell_m: float
     speed_mps: float
     ego: EgoStart
+    #: The line the ego's lane position is measured along (the road's, or its turn path's).
+    line: ReferenceLine
+    #: Largest lateral offset that keeps the ego box clear of its lanes' edges (the narrower of the ego lane and,
+    #: when turning, the exit lane) [m].
+    lateral_room_m: float
+    #: The turn's speed profile (None when going straight).
+    curve: CurveSpeed | None = None
 
 
 def generate_scene(seed: int, index: int, split: str, config: SynthConfig = DEFAULT_CONFIG) -> Scene:
@@ -171,15 +195,27 @@ def build_frame(
     frame_time_us = time_us + FRAME_INTERVAL_US * np.arange(NUM_SCORING_FRAMES, dtype=np.int64)
 
     # 1. Road network (and, at a junction, its signals).
-    junction, signals, world_signals = None, None, None
+    junction, signals, world_signals, axis_signals, grid_open, left_open = None, None, None, None, None, True
+    turn = None
     if kind.startswith("junction"):
         layout, junction = sample_junction(rng, config.road, config.junction, kind)
         junction_map = build_junction_map(layout, junction, placement, rng, config.road)
         road_map = junction_map.road_map
         plan = sample_signals(rng, junction_map, config.junction)
         # World decisions (ego speed cap, who crosses, who waits) use the world's own 4 s; the frame shows its own.
-        world_signals = plan.at(np.arange(NUM_SCORING_FRAMES) * FRAME_INTERVAL_S, config.junction)
+        # The ego obeys the light of the connector it drives; traffic on the ego axis the axis' straight light.
+        turn = ego_turn_geometry(layout, junction)
+        ego_lane_key = f"ego_{junction.ego_turn}:{turn[0]}" if turn is not None else None
+        axis_signals = plan.at(np.arange(NUM_SCORING_FRAMES) * FRAME_INTERVAL_S, config.junction)
+        world_signals = axis_signals
         signals = plan.at(frame_times_s, config.junction)
+        if plan.pattern != "none":
+            grid_open = plan.at(grid_times_s, config.junction).ego_green
+            left_open = not plan.left_red
+        if ego_lane_key is not None:
+            connector_id = str(road_map.lanes.lane_ids[junction_map.lane_index[ego_lane_key]])
+            world_signals = for_connector(world_signals, connector_id)
+            signals = for_connector(signals, connector_id)
         road_map = dataclasses.replace(
             road_map,
             lanes=dataclasses.replace(
@@ -197,6 +233,8 @@ def build_frame(
     ego_config = config.ego
     if junction is not None:
         far, near = config.junction.approach_distance_m
+        if turn is not None:
+            far, near = config.junction.turn_approach_distance_m
         stop = junction.x0_m - vehicle.front_length_m
         ego_config = dataclasses.replace(ego_config, rear_axle_s_m=(stop - near, stop - far))
         if world_signals is not None and world_signals.late_stop:
@@ -207,14 +245,18 @@ def build_frame(
                 speed_mps=c.late_stop_speed_mps,
                 stationary_probability=0.0,
             )
-    ego = sample_ego_start(rng, layout, ego_config, vehicle)
+    ego = sample_ego_start(rng, layout, ego_config, vehicle, None if turn is None else turn[0])
     if junction is not None and signals is not None:
         ego = cap_for_stop_line(ego, junction.x0_m - vehicle.front_length_m, world_signals, config.junction)
+    # The ego's own path: the road, or the road up to its turn, the connector's quarter circle and the exit arm.
+    ego_layout, curve = layout, None
+    if turn is not None and junction is not None:
+        ego_layout, curve, ego = _turn_path(rng, layout, junction, turn[1], ego, config, vehicle)
     world_ego = ego
     if request.ego_start is not None:
         ego = request.ego_start
     elif request.time_shift_s != 0.0:
-        ego = shift_ego_start(world_ego, layout, request.time_shift_s)
+        ego = shift_ego_start(world_ego, ego_layout, request.time_shift_s)
     tracks = sample_agents(
         rng,
         layout,
@@ -223,32 +265,38 @@ def build_frame(
         vehicle,
         grid_times_s,
         junction,
-        None if world_signals is None else world_signals.ego_green,
-        None if world_signals is None else world_signals.cross_green,
+        None if axis_signals is None else axis_signals.ego_green,
+        None if axis_signals is None else axis_signals.cross_green,
         config.junction,
         world_frames,
+        config.traffic,
+        grid_open,
+        left_open,
     )
     world_tracks = slice_frames(tracks, np.flatnonzero(world_frames))
     tracks = slice_frames(tracks, frame_columns)
     agent_tokens = [_token(rng) for _ in range(tracks.num_agents)]
 
     # 3. Ego history, human future (IDM lane follower) and the reference built from it.
-    initial, past = ego_history(layout, placement, ego, config.ego, vehicle, time_us)
-    obstacles = tracks
+    initial, past = ego_history(ego_layout, placement, ego, config.ego, vehicle, time_us)
+    obstacles = tracks if ego_layout is layout else reframe_tracks(tracks, layout.line, ego_layout.line)
     violation = None
     no_go = None if junction is None else (junction.x0_m, junction.x1_m)
     manoeuvre = plan_manoeuvre(rng, layout, world_ego, world_tracks, config.manoeuvre, vehicle, no_go)
+    if turn is not None:
+        manoeuvre = None  # a turning human keeps its lane
     if manoeuvre is not None:
         obstacles = without_tracks(obstacles, manoeuvre.ignored_tracks)
     if junction is not None and signals is not None:
+        # The stop line lies on the approach, where the road and the ego path frames agree.
         blocker, violation = stop_line_blocker(
             rng, layout, ego, junction, signals, vehicle, config.junction, frame_times_s
         )
         obstacles = concat_tracks(obstacles, blocker)
-    ell, speed = simulate_follower(layout, ego, obstacles, config.ego, vehicle, FRAME_INTERVAL_S)
+    ell, speed = simulate_follower(ego_layout, ego, obstacles, config.ego, vehicle, FRAME_INTERVAL_S, curve)
     step = round(TRAJECTORY_INTERVAL_S / FRAME_INTERVAL_S)
     pose_frames = step * np.arange(1, NUM_TRAJECTORY_POSES + 1)
-    human_future = human_future_poses(layout, placement, ego, initial, ell, pose_frames, config.ego, manoeuvre)
+    human_future = human_future_poses(ego_layout, placement, ego, initial, ell, pose_frames, config.ego, manoeuvre)
     reference = poses_to_ego_states(initial, human_future, TRAJECTORY_INTERVAL_S)
 
     # 4. Global tracks and past detections.
@@ -270,7 +318,11 @@ def build_frame(
         reference_kind="human",
         map=road_map.map,
         lanes=road_map.lanes,
-        route=route_for_lane(road_map, ego.lane_index),
+        route=(
+            junction_route(junction_map, layout, junction, ego.lane_index)
+            if junction is not None
+            else route_for_lane(road_map, ego.lane_index)
+        ),
         agents=agents,
         past_agents=past_agents,
         traffic_lights=lights,
@@ -285,13 +337,16 @@ def build_frame(
         + ([f"signal_{signals.pattern}"] if signals is not None else [])
         + ([f"human_violation_{violation}"] if violation else [])
         + ([f"human_{manoeuvre.kind}"] if manoeuvre is not None else [])
+        + ([f"ego_turn_{junction.ego_turn}"] if junction is not None and turn is not None else [])
+        + (["left_arrow_red"] if junction is not None and not left_open else [])
         + (["ego_stationary"] if ego.speed_mps == 0.0 else [])
         + (["nonzero_initial_steering"] if initial.states[0, StateIndex.STEERING_ANGLE] != 0.0 else [])
     )
-    curve = f", radius {layout.curve_radius_m:.0f} m" if kind in ("curve", "s_curve") else ""
+    radius_text = f", radius {layout.curve_radius_m:.0f} m" if kind in ("curve", "s_curve") else ""
     description = (
-        f"{kind} road{curve}, {layout.num_forward_lanes} lane(s) forward / {layout.num_oncoming_lanes} oncoming, "
-        f"lane width {layout.lane_width_m:.2f} m; ego in lane {ego.lane_index} at {ego.speed_mps:.1f} m/s; "
+        f"{kind} road{radius_text}, {layout.num_forward_lanes} lane(s) forward / {layout.num_oncoming_lanes} oncoming, "
+        f"lane width {layout.lane_width_m:.2f} m; ego in lane {ego.lane_index} at {ego.speed_mps:.1f} m/s"
+        f"{'' if junction is None or turn is None else ', turning ' + junction.ego_turn}; "
         f"agents: {', '.join(roles) if roles else 'none'}"
     )
     identity = SceneIdentity(
@@ -311,20 +366,71 @@ def build_frame(
             source="synthetic", generator=GENERATOR_NAME, seed=seed, tags=tags, description=description
         ),
     )
-    return scene, FrameEnd(float(ell[-1]), float(speed[-1]), ego)
+    lane_width = layout.lane_width_m
+    if turn is not None and junction is not None:
+        lane_width = min(lane_width, junction.cross_lane_width_m)
+    room = max(0.0, (lane_width - vehicle.width_m) / 2.0 - config.ego.lane_edge_clearance_m)
+    return scene, FrameEnd(float(ell[-1]), float(speed[-1]), ego, ego_layout.line, room, curve)
 
 
-def _stage_two_start(seed: int, index: int, k: int, end: FrameEnd, layout_line: object, config: SynthConfig) -> EgoStart:
+def _turn_path(
+    rng: np.random.Generator,
+    layout: RoadLayout,
+    junction: Junction,
+    turn: TurnGeometry,
+    ego: EgoStart,
+    config: SynthConfig,
+    vehicle: VehicleParameters,
+) -> tuple[RoadLayout, CurveSpeed, EgoStart]:
+    """The turning ego's path layout (the connector's quarter circle with wound-in and wound-out steering), its
+    speed cap on the turn (``sqrt(a_lat / curvature)`` of the turn's tightest piece) and the ego start slowed so
+    that it can reach that speed in time. One draw."""
+    c = config.junction
+    lateral = float(rng.uniform(*c.turn_lateral_accel_mps2))
+    start_s = junction.x0_m + turn.straight_m
+    exit_m = turn.exit_m + junction.arm_length_m + c.turn_path_overrun_m
+    d = ego.lane_offset_m
+    line = turn_path_line(layout.line, start_s, d, turn.radius_m, turn.side, exit_m, c.turn_transition_share)
+    path = dataclasses.replace(layout, line=line)
+    # Every piece of the turn is driven at most at sqrt(a_lat / curvature) of its lane parallel.
+    first = line_pieces_before(line, start_s + 1e-9) - 1
+    bounds = np.append(line.start_s_m[first:], line.length_m)[:-1]
+    ells = [float(lane_length(line, np.float64(b), d)) for b in bounds]
+    k = np.abs(line.curvature_1pm[first:-1] / (1.0 - line.curvature_1pm[first:-1] * d))
+    curve = CurveSpeed(
+        tuple(ells[:-1]), tuple(ells[1:]), tuple(math.sqrt(lateral / float(x)) for x in k), c.turn_brake_onset_mps2
+    )
+    cap = curve.max_start_speed_mps(ego.lane_position_m(path) + ego.speed_mps * 0.5, c.turn_decel_mps2)
+    if ego.speed_mps > cap:
+        accel = min(ego.acceleration_mps2, cap / 1.5)
+        ego = dataclasses.replace(ego, speed_mps=cap, acceleration_mps2=accel)
+    return path, curve, ego
+
+
+def _stage_two_start(
+    seed: int, index: int, k: int, end: FrameEnd, layout_line: ReferenceLine, config: SynthConfig
+) -> EgoStart:
     """A perturbed ego start near the stage-1 human's end point (NavSim navhard_two_stage style)."""
     rng = np.random.default_rng(np.random.SeedSequence([seed, index, 2, k]))
     c = config.two_stage
     ell = end.ell_m + float(rng.normal(0.0, c.along_sigma_m))
     speed = max(0.0, end.speed_mps * float(rng.uniform(*c.speed_factor)))
-    lateral = float(np.clip(rng.normal(0.0, c.lateral_sigma_m), -c.lateral_max_m, c.lateral_max_m))
+    if end.curve is not None and ell < end.curve.last_ell_m:
+        # not faster than the turn allows (at the deceleration the human plans for it)
+        speed = min(speed, end.curve.max_start_speed_mps(ell, config.junction.turn_decel_mps2))
+    limit = min(c.lateral_max_m, end.lateral_room_m)
+    lateral = float(np.clip(rng.normal(0.0, c.lateral_sigma_m), -limit, limit))
     heading = float(np.clip(rng.normal(0.0, c.heading_sigma_rad), -c.heading_max_rad, c.heading_max_rad))
     s = float(s_at_lane_length(layout_line, np.float64(ell), end.ego.lane_offset_m))
+    # A perturbed start mid-curve (or mid-turn) steers with the curve, as a logged ego state there would.
     return dataclasses.replace(
-        end.ego, s_m=s, speed_mps=speed, acceleration_mps2=0.0, lateral_offset_m=lateral, heading_error_rad=heading
+        end.ego,
+        s_m=s,
+        speed_mps=speed,
+        acceleration_mps2=0.0,
+        lateral_offset_m=lateral,
+        heading_error_rad=heading,
+        curvature_steering=True,
     )
 
 
@@ -350,27 +456,13 @@ def generate_group(
     )
     rows.append(current)
     if two_stage:
-        layout_line = _world_line(seed, index, config)
         for k in range(two_stage):
-            start = _stage_two_start(seed, index, k, end, layout_line, config)
+            start = _stage_two_start(seed, index, k, end, end.line, config)
             request = FrameRequest(
                 config.two_stage.time_offset_s, start, (2, k), stage=2, parent_token=current.token
             )
             rows.append(build_frame(seed, index, split, config, request)[0])
     return rows
-
-
-def _world_line(seed: int, index: int, config: SynthConfig) -> object:
-    """The reference line of world ``(seed, index)`` (rebuilt from the same draws)."""
-    rng = scene_rng(seed, index)
-    _token(rng)
-    _placement(rng, config.placement)
-    _time_and_log(rng, config.placement)
-    weights = np.asarray(config.road.kind_weights, dtype=np.float64)
-    kind = config.road.kinds[int(rng.choice(len(weights), p=weights / weights.sum()))]
-    if kind.startswith("junction"):
-        return sample_junction(rng, config.road, config.junction, kind)[0].line
-    return sample_road_layout(rng, config.road, kind).line
 
 
 def generate_scenes(

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from dreamerad_data.synthetic.config import JunctionConfig, RoadConfig
-from dreamerad_data.synthetic.geometry import Placement, polyline_headings, reference_line
+from dreamerad_data.synthetic.geometry import Placement, polyline_headings, reference_line, road_point_pairs
 from dreamerad_data.synthetic.roads import RoadLayout, RoadMap, unique_ids
-from eval.pdm.inputs import FloatArray, LaneGraph, MapPolygons, Polygons, TrafficLightStatus, str_array
+from eval.pdm.inputs import FloatArray, LaneGraph, MapPolygons, Polygons, Route, TrafficLightStatus, str_array
 
 
 @dataclass(frozen=True)
@@ -34,6 +34,10 @@ class Junction:
     num_down_lanes: int
     has_top_arm: bool
     arm_length_m: float
+    #: The ego's route through the box: 'straight', 'left' or 'right'.
+    ego_turn: str = "straight"
+    #: Road s where the (possibly curved) approach's last straight piece starts [m] (0 when all straight).
+    straight_from_s_m: float = 0.0
 
     def up_lane_x_m(self, j: int) -> float:
         """Centre x of up lane ``j`` (0 = innermost)."""
@@ -47,7 +51,9 @@ class Junction:
 def sample_junction(
     rng: np.random.Generator, road: RoadConfig, config: JunctionConfig, kind: str
 ) -> tuple[RoadLayout, Junction]:
-    """Ego road layout (two roadblocks either side of the box) and the junction of a ``junction4`` / ``junction3``."""
+    """Ego road layout (two roadblocks either side of the box) and the junction of a ``junction4`` / ``junction3``;
+    the approach may be curved (an arc ending before the stop line), and the ego's route turns left or right.
+    Fixed number of draws."""
     width = float(rng.uniform(*road.lane_width_m))
     num_forward = int(rng.integers(road.forward_lanes[0], road.forward_lanes[1] + 1))
     num_oncoming = int(rng.integers(config.oncoming_lanes[0], config.oncoming_lanes[1] + 1))
@@ -64,18 +70,39 @@ def sample_junction(
     missing = rng.random() < road.road_speed_limit_missing_probability
     limits = config.speed_limits_mps
     limit = math.nan if missing else float(limits[int(rng.integers(len(limits)))])
+    curved_u, end_u, radius_u, angle_u, side_u, turn_u = rng.random(6)
+    line, radius, straight_from = reference_line([length], [0.0]), math.nan, 0.0
+    if curved_u < config.curved_approach_probability:
+        side = 1.0 if side_u < 0.5 else -1.0
+        inner = (num_oncoming if side > 0 else num_forward) * width + road.min_edge_radius_m
+        low = max(config.curved_approach_radius_m[0], inner)
+        radius = low + radius_u * (config.curved_approach_radius_m[1] - low)
+        straight_from = x0 - _lerp(config.curved_approach_end_m, float(end_u))
+        arc = min(_lerp(config.curved_approach_angle_rad, float(angle_u)) * radius, straight_from)
+        line = reference_line(
+            [straight_from - arc, arc, length - straight_from], [0.0, side / radius, 0.0]
+        )
+    turns = list(config.ego_turns)
+    weights = np.array(
+        [w if (t != "left" or kind == "junction4") else 0.0 for t, w in zip(turns, config.ego_turn_weights)]
+    )
+    cumulative = np.cumsum(weights / weights.sum())
+    ego_turn = turns[min(int(np.searchsorted(cumulative, turn_u, side="right")), len(turns) - 1)]
     layout = RoadLayout(
         kind,
-        reference_line([length], [0.0]),
+        line,
         width,
         num_forward,
         num_oncoming,
         np.array([[0.0, x0], [x1, length]]),
         limit,
-        math.nan,
+        radius,
     )
     arm = float(rng.uniform(*config.arm_length_m))
-    return layout, Junction(x0, x1, y0, y1, cross_x, cross_width, num_up, num_down, kind == "junction4", arm)
+    junction = Junction(
+        x0, x1, y0, y1, cross_x, cross_width, num_up, num_down, kind == "junction4", arm, ego_turn, straight_from
+    )
+    return layout, junction
 
 
 @dataclass
@@ -111,18 +138,54 @@ def _turn_points(u: FloatArray, straight_m: float, radius_m: float, side: float,
     return np.stack([x[None, :] + d[:, None] * nx, y[None, :] + d[:, None] * ny], axis=-1)
 
 
+@dataclass(frozen=True)
+class TurnGeometry:
+    """A 90-degree turn: ``straight_m`` before the quarter circle of ``radius_m``, ``exit_m`` after it; ``side``
+    +1 left, -1 right."""
+
+    straight_m: float
+    radius_m: float
+    exit_m: float
+    side: float
+
+    @property
+    def length_m(self) -> float:
+        """Baseline length [m]."""
+        return self.straight_m + self.radius_m * math.pi / 2.0 + self.exit_m
+
+
+def turn_geometry(start: tuple[float, float], heading: float, end: tuple[float, float]) -> TurnGeometry:
+    """The turn from ``start`` heading ``heading`` to ``end`` (whose heading is ``heading +- pi/2``)."""
+    c, s = math.cos(heading), math.sin(heading)
+    dx, dy = end[0] - start[0], end[1] - start[1]
+    ex, ey = c * dx + s * dy, -s * dx + c * dy  # end in the start frame
+    radius = min(ex, abs(ey))
+    return TurnGeometry(ex - radius, radius, abs(ey) - radius, 1.0 if ey > 0 else -1.0)
+
+
+def ego_turn_geometry(layout: RoadLayout, junction: Junction) -> tuple[int, TurnGeometry] | None:
+    """The ego's lane and its connector's turn (junction frame), or None when it goes straight."""
+    j = junction
+    if j.ego_turn == "left":
+        lane = 0
+        end = (j.up_lane_x_m(0), j.y1_m)
+    elif j.ego_turn == "right":
+        lane = layout.num_forward_lanes - 1
+        end = (j.down_lane_x_m(j.num_down_lanes - 1), j.y0_m)
+    else:
+        return None
+    return lane, turn_geometry((j.x0_m, layout.forward_lane_offset_m(lane)), 0.0, end)
+
+
 def _turn(
     start: tuple[float, float], heading: float, end: tuple[float, float], width: float, spacing: float, poly_spacing: float
 ) -> tuple[FloatArray, FloatArray]:
     """A 90-degree turn (straight, quarter circle, straight) from ``start`` heading ``heading`` to ``end`` (whose
     heading is ``heading +- pi/2``): baseline and ring, local frame."""
     c, s = math.cos(heading), math.sin(heading)
-    dx, dy = end[0] - start[0], end[1] - start[1]
-    ex, ey = c * dx + s * dy, -s * dx + c * dy  # end in the start frame
-    side = 1.0 if ey > 0 else -1.0
-    radius = min(ex, abs(ey))
-    straight = ex - radius
-    length = straight + radius * math.pi / 2.0 + abs(ey) - radius
+    geometry = turn_geometry(start, heading, end)
+    side, radius, straight = geometry.side, geometry.radius_m, geometry.straight_m
+    length = geometry.length_m
     n = max(2, int(math.ceil(length / spacing)) + 1)
     m = max(2, int(math.ceil(length / poly_spacing)) + 1)
     base_local = _turn_points(np.linspace(0.0, length, n), straight, radius, side, np.zeros(1))[0]
@@ -137,27 +200,55 @@ def _turn(
     return base, to_local(ring_local)
 
 
+def _connector_track(
+    start: tuple[float, float],
+    heading: float,
+    end: tuple[float, float],
+    u0_m: float,
+    speed_mps: float,
+    times: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """A vehicle at constant ``speed_mps`` along a turn connector from ``start`` (heading ``heading``) to ``end``,
+    with straight approach and exit; ``u0_m`` its arc length at t = 0 from ``start`` (< 0 before it) -> (x, y, vx,
+    vy, heading) [T] in the junction frame."""
+    base, _ = _turn(start, heading, end, 1.0, 0.5, 2.0)
+    direction_in = np.array([math.cos(heading), math.sin(heading)])
+    direction_out = (base[-1] - base[-2]) / np.hypot(*(base[-1] - base[-2]))
+    approach, leave = np.asarray(start) - 200.0 * direction_in, base[-1] + 200.0 * direction_out
+    path = np.concatenate([approach[None], base, leave[None]])
+    seg = np.hypot(*np.diff(path, axis=0).T)
+    arc = np.concatenate([[0.0], np.cumsum(seg)]) - 200.0
+    headings = np.unwrap(np.arctan2(np.diff(path[:, 1]), np.diff(path[:, 0])))
+    u = u0_m + speed_mps * times
+    x, y = np.interp(u, arc, path[:, 0]), np.interp(u, arc, path[:, 1])
+    # the tangent heading, interpolated between vertices (each vertex the mean of its two segments)
+    vertex = np.concatenate([headings[:1], 0.5 * (headings[1:] + headings[:-1]), headings[-1:]])
+    h = np.interp(u, arc, vertex)
+    return x, y, speed_mps * np.cos(h), speed_mps * np.sin(h), h
+
+
 def turning_track(
     junction: Junction, layout: RoadLayout, u0_m: float, speed_mps: float, times: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """A vehicle turning right from the cross road's bottom arm (outer up lane) onto the ego road's curb lane beyond
     the box, at constant ``speed_mps``; ``u0_m`` its arc length at t = 0 from the bottom stop line (< 0 before it)
-    -> (x, y, vx, vy, heading) [T] in the local (= road) frame."""
+    -> (x, y, vx, vy, heading) [T] in the junction frame."""
     j = junction
     start = (j.up_lane_x_m(j.num_up_lanes - 1), j.y0_m)
     end = (j.x1_m, layout.forward_lane_offset_m(layout.num_forward_lanes - 1))
-    base, _ = _turn(start, math.pi / 2.0, end, j.cross_lane_width_m, 0.5, 2.0)
-    approach = np.array([[start[0], start[1] - 200.0]])
-    leave = np.array([[end[0] + 200.0, end[1]]])
-    path = np.concatenate([approach, base, leave])
-    seg = np.hypot(*np.diff(path, axis=0).T)
-    arc = np.concatenate([[0.0], np.cumsum(seg)]) - 200.0
-    heading = np.unwrap(np.arctan2(np.diff(path[:, 1]), np.diff(path[:, 0])))
-    u = u0_m + speed_mps * times
-    x, y = np.interp(u, arc, path[:, 0]), np.interp(u, arc, path[:, 1])
-    # the segment heading of each sample (piecewise constant along the polyline)
-    h = heading[np.clip(np.searchsorted(arc, u, side="right") - 1, 0, heading.shape[0] - 1)]
-    return x, y, speed_mps * np.cos(h), speed_mps * np.sin(h), h
+    return _connector_track(start, math.pi / 2.0, end, u0_m, speed_mps, times)
+
+
+def oncoming_left_track(
+    junction: Junction, layout: RoadLayout, u0_m: float, speed_mps: float, times: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """An oncoming vehicle turning left (innermost oncoming lane -> the bottom arm's inner down lane) across the
+    ego's lanes, at constant ``speed_mps``; ``u0_m`` its arc length at t = 0 from the oncoming stop line ->
+    (x, y, vx, vy, heading) [T] in the junction frame."""
+    j = junction
+    start = (j.x1_m, layout.oncoming_lane_offset_m(0))
+    end = (j.down_lane_x_m(0), j.y0_m)
+    return _connector_track(start, math.pi, end, u0_m, speed_mps, times)
 
 
 @dataclass(frozen=True)
@@ -168,6 +259,12 @@ class JunctionMap:
     road_map: RoadMap
     lit_lane_ids: np.ndarray
     lit_axis: np.ndarray
+    #: Which lit connectors are left turns (``ego_left``, ``onc_left``, ...): [K] bool.
+    lit_left: np.ndarray
+    #: Lane-graph index of every lane and connector lane by key (``"ego_in:0"``, ``"ego_left:0"``, ...).
+    lane_index: dict[str, int]
+    #: Map id of every roadblock and roadblock connector by name (``"ego_in"``, ``"ego_left"``, ...).
+    element_ids: dict[str, str]
 
 
 def build_junction_map(
@@ -187,8 +284,11 @@ def build_junction_map(
 
     def block(name: str, lanes: list[tuple[tuple[float, float], tuple[float, float], float]], ring: FloatArray) -> None:
         built = []
+        curvature = layout.line.curvature_1pm
         for k, (a, b, width) in enumerate(lanes):
-            base, lane_ring = _straight(a, b, width, sp)
+            # On a curved approach a baseline's s-step stretches by (1 - k d) along its parallel.
+            stretch = max(1.0, float(np.max(1.0 - curvature * a[1])))
+            base, lane_ring = _straight(a, b, width, sp / stretch)
             built.append(_Lane(f"{name}:{k}", base, lane_ring))
         blocks[name] = (ring, built)
 
@@ -260,6 +360,16 @@ def build_junction_map(
 
     margin = road.intersection_margin_m
     box = rect(j.x0_m - margin, j.x1_m + margin, j.y0_m - margin, j.y1_m + margin)
+    curved = bool(np.any(layout.line.curvature_1pm))
+
+    def to_road(points: FloatArray, ring: bool) -> FloatArray:
+        """Junction-frame (s, d) points -> local points along the (possibly curved) ego road."""
+        if not curved:
+            return points
+        if ring and points[:, 0].min() < j.straight_from_s_m:
+            points = _densify_ring(points, psp)
+        return road_point_pairs(layout.line, points[:, 0], points[:, 1])
+
     tokens, layers, rings = [], [], []
     for n, (ring, _) in blocks.items():
         tokens.append(element_id[n]), layers.append("ROADBLOCK"), rings.append(ring)
@@ -275,7 +385,7 @@ def build_junction_map(
     tokens.append(intersection_id), layers.append("INTERSECTION"), rings.append(box)
     for c in connectors:
         tokens.append(element_id[c[0]]), layers.append("ROADBLOCK_CONNECTOR"), rings.append(conn_rings[c[0]])
-    local = Polygons.from_exteriors(rings)
+    local = Polygons.from_exteriors([to_road(r, True) for r in rings])
     polygons = Polygons(placement.points(local.vertices), local.ring_offsets, local.polygon_offsets)
 
     index = {lane.key: k for k, (_, lane, _) in enumerate(graph)}
@@ -287,7 +397,7 @@ def build_junction_map(
             successors.append((index[key], index[f"{dst}:{b}"]))
     lengths = np.array([lane.baseline.shape[0] for _, lane, _ in graph])
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-    xy = placement.points(np.concatenate([lane.baseline for _, lane, _ in graph]))
+    xy = placement.points(to_road(np.concatenate([lane.baseline for _, lane, _ in graph]), False))
     heading = polyline_headings(xy, offsets)
     limit = layout.speed_limit_mps
     lanes = LaneGraph(
@@ -312,8 +422,50 @@ def build_junction_map(
         str_array(element_id[n] for n in forward),
         table,
     )
-    lit = [(lane_id[lane.key], axis) for name, _, _, _, axis in connectors for lane in conn_lanes[name]]
-    return JunctionMap(road_map, str_array(k for k, _ in lit), np.array([a for _, a in lit], dtype=np.int64))
+    lit = [(lane_id[lane.key], axis, name) for name, _, _, _, axis in connectors for lane in conn_lanes[name]]
+    return JunctionMap(
+        road_map,
+        str_array(k for k, _, _ in lit),
+        np.array([a for _, a, _ in lit], dtype=np.int64),
+        np.array([name.endswith("_left") for _, _, name in lit], dtype=bool),
+        index,
+        element_id,
+    )
+
+
+def _densify_ring(ring: FloatArray, spacing_m: float) -> FloatArray:
+    """``ring [n, 2]`` with points inserted along every edge (about ``spacing_m`` apart), so that it bends with a
+    curved road; the original vertices are kept exactly."""
+    closed = np.concatenate([ring, ring[:1]])
+    parts = []
+    for a, b in zip(closed[:-1], closed[1:]):
+        n = max(1, int(math.ceil(float(np.hypot(*(b - a))) / spacing_m)))
+        frac = np.arange(n)[:, None] / n
+        part = a + (b - a) * frac
+        part[0] = a
+        parts.append(part)
+    return np.concatenate(parts)
+
+
+def junction_route(junction_map: JunctionMap, layout: RoadLayout, junction: Junction, lane_index: int) -> Route:
+    """The ego's route through the junction: roadblocks in, connector, out; all their lanes; the centerline of the
+    ego lane, its connector lane and the exit lane (joint points duplicated, as NavSim metric caches)."""
+    if junction.ego_turn == "straight":
+        chain = [("ego_in", lane_index), ("ego_straight", lane_index), ("ego_out", lane_index)]
+    elif junction.ego_turn == "left":
+        chain = [("ego_in", 0), ("ego_left", 0), ("top_out", 0)]
+    else:
+        chain = [("ego_in", lane_index), ("ego_right", lane_index), ("bot_out", junction.num_down_lanes - 1)]
+    lanes, ids = junction_map.road_map.lanes, junction_map.element_ids
+    blocks = [ids[name] for name, _ in chain]
+    on_route = np.isin(lanes.roadblock_ids, blocks)
+    order = np.argsort(
+        np.array([blocks.index(b) if b in blocks else len(blocks) for b in lanes.roadblock_ids.tolist()]),
+        kind="stable",
+    )
+    lane_order = order[on_route[order]]
+    centerline = np.concatenate([lanes.baseline(junction_map.lane_index[f"{n}:{k}"]) for n, k in chain])
+    return Route(roadblock_ids=str_array(blocks), lane_ids=lanes.lane_ids[lane_order], centerline=centerline)
 
 
 def _span_rect(points: FloatArray, baseline: FloatArray) -> FloatArray:

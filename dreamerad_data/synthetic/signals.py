@@ -42,6 +42,9 @@ class SignalPlan:
     late_stop: bool
     lit_lane_ids: StrArray
     lit_axis: np.ndarray
+    #: Left-turn connectors ``[K] bool`` and whether they stay red (their arrow is off) all along.
+    lit_left: np.ndarray
+    left_red: bool = False
 
     def at(self, frame_times_s: FloatArray, config: JunctionConfig) -> Signals:
         """The signals at world times ``frame_times_s [T]`` (the world's t = 0 is its planning frame)."""
@@ -54,22 +57,48 @@ class SignalPlan:
             )
         ego, cross = signal_phases(self.pattern, frame_times_s, self.draws, config)
         status = np.where(self.lit_axis[:, None] == 0, ego[None, :], cross[None, :]).astype(np.int8)
+        if self.left_red:
+            status[self.lit_left] = int(TrafficLightStatus.RED)
         ego_green = ego == green
         late = self.late_stop and not bool(ego_green.all())
         return Signals(self.pattern, self.lit_lane_ids.copy(), status, ego, ego_green, cross == green, late)
 
 
 def sample_signals(rng: np.random.Generator, junction_map: JunctionMap, config: JunctionConfig) -> SignalPlan:
-    """Draw a pattern (or none) for every connector of the junction (the cross axis complementary); fixed draws."""
+    """Draw a pattern (or none) for every connector of the junction (the cross axis complementary, left arrows
+    sometimes off); fixed draws."""
     late = bool(rng.random() < config.late_stop_probability)
     signalised = rng.random() < config.signalised_probability
     weights = np.asarray(config.pattern_weights, dtype=np.float64)
     pattern = config.patterns[int(rng.choice(len(weights), p=weights / weights.sum()))]
-    u = rng.random(3)
+    u = rng.random(4)
     draws = (float(u[0]), float(u[1]), float(u[2]))
     if not signalised:
-        return SignalPlan("none", draws, False, str_array([]), np.zeros(0, dtype=np.int64))
-    return SignalPlan(pattern, draws, late, junction_map.lit_lane_ids.copy(), junction_map.lit_axis.copy())
+        return SignalPlan(
+            "none", draws, False, str_array([]), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool)
+        )
+    left_red = bool(u[3] < config.left_arrow_red_probability)
+    return SignalPlan(
+        pattern,
+        draws,
+        late,
+        junction_map.lit_lane_ids.copy(),
+        junction_map.lit_axis.copy(),
+        junction_map.lit_left.copy(),
+        left_red,
+    )
+
+
+def for_connector(signals: Signals, lane_connector_id: str) -> Signals:
+    """``signals`` with the ego approach's codes taken from the connector the ego drives (its own light)."""
+    rows = np.flatnonzero(signals.lane_connector_ids == lane_connector_id)
+    if not rows.size:
+        return signals
+    codes = signals.status[int(rows[0])].copy()
+    ego_green = codes == int(TrafficLightStatus.GREEN)
+    return dataclasses.replace(
+        signals, ego_status=codes, ego_green=ego_green, late_stop=signals.late_stop and not bool(ego_green.all())
+    )
 
 
 def cap_for_stop_line(ego: EgoStart, rear_axle_stop_s_m: float, signals: Signals, config: JunctionConfig) -> EgoStart:

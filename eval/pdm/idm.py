@@ -13,6 +13,7 @@ other package of this project; every array argument broadcasts against the other
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -136,3 +137,24 @@ def idm_rollout(
             x[i], v[i], lead_x[i], lead_speed_mps[i], lead_rear_length_m[i], target_speed_mps, interval_s, config
         )
     return x, v
+
+
+def idm_acceleration_scalar(
+    progress_m: float,
+    speed_mps: float,
+    lead_progress_m: float,
+    lead_speed_mps: float,
+    target_speed_mps: float,
+    config: IDMConfig = IDMConfig(),
+    brake_limit_mps2: float | None = None,
+) -> float:
+    """:func:`idm_acceleration` of one policy on Python floats (same formula, ``lead_rear_length_m`` = 0), for
+    per-step loops over a few vehicles; ``lead_progress_m`` may be ``math.inf`` (nothing ahead)."""
+    g, a_max, b_max = config.min_gap_m, config.accel_max_mps2, config.decel_max_mps2
+    v = speed_mps
+    s_star = g + v * config.headway_s + v * (v - lead_speed_mps) / (2.0 * math.sqrt(a_max * b_max))
+    s_alpha = max(lead_progress_m - progress_m, g)
+    free = (v / target_speed_mps) ** config.acceleration_exponent
+    accel = a_max * (1.0 - free - (s_star / s_alpha) ** 2)
+    limit = b_max if brake_limit_mps2 is None else brake_limit_mps2
+    return min(max(accel, -limit), a_max)

@@ -308,7 +308,8 @@ def test_overtaking_humans_leave_their_lane_and_touch_nothing():
 def test_human_future_stays_behind_a_stopped_lead_on_the_route_centerline(scenes):
     found = 0
     for scene in scenes:
-        if "stopped_vehicle" not in scene.provenance.tags or "human_overtake" in scene.provenance.tags:
+        tags = scene.provenance.tags
+        if "stopped_vehicle" not in tags or "human_overtake" in tags or any(t.startswith("ego_turn_") for t in tags):
             continue
         inp = scene.inputs
         agents = inp.agents
