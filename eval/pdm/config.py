@@ -93,6 +93,9 @@ class ScorerConfig:
     ec_yaw_accel_threshold_rad_s2: float = 0.1  # C: yaw_accel_threshold
     ec_observation_interval_s: float = 0.5  # A: start times of consecutive plans (0.5 s apart in NavSim)
 
+    # --- explanations (ours; no score depends on them) ---------------------------------------------------------
+    explanation_radius_m: float = 10.0  # DAC: farthest drivable-area polygon named as nearest to the outside corner
+
     # --- history comfort padding ------------------------------------------------------------------------------
     history_interval_us: int = 100_000  # S: _calculate_history_comfort, int(0.1 * 1e6)
 

@@ -110,6 +110,12 @@ def bounds_of_points(points: FloatArray) -> FloatArray:
     return np.concatenate([lo, hi], axis=-1)
 
 
+def points_in_bounds(points: FloatArray, bounds: FloatArray) -> BoolArray:
+    """``[K, M]``: point ``points [K, 2]`` inside the closed box ``bounds [M, 4]`` (xmin, ymin, xmax, ymax)."""
+    x, y = points[:, 0, None], points[:, 1, None]
+    return (x >= bounds[:, 0]) & (x <= bounds[:, 2]) & (y >= bounds[:, 1]) & (y <= bounds[:, 3])
+
+
 def relative_angle(ego_xy: FloatArray, ego_heading: FloatArray, agent_xy: FloatArray) -> FloatArray:
     """Angle [rad] between ego heading and the ego->agent direction (nuPlan ``get_agent_relative_angle``)."""
     vx = agent_xy[..., 0] - ego_xy[..., 0]

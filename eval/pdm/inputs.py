@@ -414,16 +414,27 @@ class LaneGraph:
 @dataclass(frozen=True)
 class Route:
     """The ego route. ``roadblock_ids: [R] str`` in order; ``lane_ids: [L] str`` every lane/connector of every on-route
-    roadblock; ``centerline: [C, 3] float64`` (x, y, heading), duplicate consecutive points kept."""
+    roadblock; ``centerline: [C, 3] float64`` (x, y, heading), duplicate consecutive points kept;
+    ``red_light_lane_ids: [L'] str`` the lanes whose red connectors are obstacles, or None for ``lane_ids``. NavSim's
+    metric cache takes them from the *uncorrected* route's roadblocks while ``lane_ids`` (``route_lane_ids``) come
+    from PDM-Closed's corrected route."""
 
     roadblock_ids: StrArray
     lane_ids: StrArray
     centerline: FloatArray
+    red_light_lane_ids: StrArray | None = None
+
+    @property
+    def red_light_lanes(self) -> StrArray:
+        """``[L'] str``: ``red_light_lane_ids``, or ``lane_ids`` when there is no separate list."""
+        return self.lane_ids if self.red_light_lane_ids is None else self.red_light_lane_ids
 
     def validate(self, token: str | None = None) -> None:
         """Dtypes and a finite centerline with at least 2 points."""
         _check_array(self.roadblock_ids, "route.roadblock_ids", token, dtype_kind="U", ndim=1)
         _check_array(self.lane_ids, "route.lane_ids", token, dtype_kind="U", ndim=1)
+        if self.red_light_lane_ids is not None:
+            _check_array(self.red_light_lane_ids, "route.red_light_lane_ids", token, dtype_kind="U", ndim=1)
         _check_array(self.centerline, "route.centerline", token, dtype_kind="f", ndim=2, shape=(None, 3), finite=True)
         _check(self.centerline.shape[0] >= 2, "route.centerline", "needs at least 2 points", token)
 

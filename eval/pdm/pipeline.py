@@ -200,14 +200,16 @@ def score(
                                             simulator_config.horizon_s, simulator_config.interval_s, token))
     simulated = simulate_states(initial, np.concatenate(samples), vehicle, simulator_config, token)
     reference_states, proposal_states = simulated[0], simulated[1 : num_p + 1]
-    batch = simulated[: num_p + 1]
 
-    # 2. Score: row 0 is the reference.
-    raw = score_states(prepared, batch, scorer_config, horizons_s, pairwise=(mode == "pairwise"))
-    proposals = _rows(raw, slice(1, None))
+    # 2. Score in one call: row 0 is the reference, then the proposals; the human future (filter on) is the last
+    #    row, scored as NavSim's filter scores it: alone and without the past trajectory.
+    raw = score_states(
+        prepared, simulated, scorer_config, horizons_s, pairwise=(mode == "pairwise"), alone_rows=int(human_filter)
+    )
+    proposals = _rows(raw, slice(1, num_p + 1))
     reference = _rows(raw, slice(0, 1))
 
-    # 3. Human-penalty filter: the human future simulated and scored alone, without the past trajectory.
+    # 3. Human-penalty filter: every sub-score the lone human gets exactly 0 on is set to 1.
     sub = _sub_scores(proposals)
     product = proposals.multiplicative_metrics_prod
     weighted = proposals.weighted_metrics
@@ -215,10 +217,7 @@ def score(
     changed = np.zeros(sub.shape, dtype=bool)
     human: ScoreResult | None = None
     if human_filter:
-        human_states = simulated[num_p + 1 :]
-        human = score_states(
-            dataclasses.replace(prepared, history_states=None), human_states, scorer_config, horizons_s, pairwise=False
-        )
+        human = _rows(raw, slice(num_p + 1, num_p + 2))
         filtered: FilteredScores = human_penalty_filter(
             sub, product, weighted, pdm_column, _sub_scores(human)[0], human.pdm_score[0], filter_variant
         )

@@ -150,15 +150,20 @@ class GridCache:
         margin, or None without finite points)."""
         key = tuple(polygons.tolist())
         same = len(key) == len(self._polygons) and all(a is b for a, b in zip(key, self._polygons))
-        finite = points[np.isfinite(points).all(axis=1)]
-        if finite.shape[0] == 0:
+        x, y = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
+        finite = np.isfinite(x) & np.isfinite(y)
+        if not finite.all():
+            x, y = x[finite], y[finite]
+        if x.shape[0] == 0:
             return self._grid if same else None
-        lo, hi = finite.min(axis=0), finite.max(axis=0)
+        lo, hi = np.array([x.min(), y.min()]), np.array([x.max(), y.max()])
         grid = self._grid if same else None
         if grid is not None:
             g_lo = grid.origin
             g_hi = grid.origin + grid.cell_m * np.array([grid.nx, grid.ny])
-            off = ((finite < g_lo) | (finite >= g_hi)).any(axis=1)
+            if (lo >= g_lo).all() and (hi < g_hi).all():
+                return grid
+            off = (x < g_lo[0]) | (x >= g_hi[0]) | (y < g_lo[1]) | (y >= g_hi[1])
             if off.mean() <= _GRID_MAX_OFF_FRACTION or self._builds >= _GRID_MAX_BUILDS:
                 return grid
             lo, hi = np.minimum(lo, g_lo + _GRID_PAD_M), np.maximum(hi, g_hi - _GRID_PAD_M)
@@ -230,9 +235,9 @@ def build_obstacles(inputs: SceneInputs, config: ScorerConfig) -> Obstacles:
     centroids = np.full((keep.size, num_frames, 2), np.nan)
     if valid.any():
         centroids[valid] = shapely.get_coordinates(shapely.centroid(polys[valid]))
-    # 3. Red lights: RED connectors on the route, the connector polygon, token ``red_light_<id>``.
+    # 3. Red lights: RED connectors among the route's red-light lanes, the connector polygon, ``red_light_<id>``.
     tl = inputs.traffic_lights
-    route_ids = set(inputs.route.lane_ids.tolist())
+    route_ids = set(inputs.route.red_light_lanes.tolist())  # NavSim: the uncorrected route's lanes
     red = tl.status == int(TrafficLightStatus.RED)
     lit = [
         k
@@ -306,9 +311,18 @@ def build_drivable_map(inputs: SceneInputs) -> DrivableMap:
     lane = np.isin(layers, _LANE_LAYERS)
     on_route = lane & np.isin(sub.tokens, inputs.route.lane_ids)
     area_idx = np.flatnonzero(np.isin(layers, _AREA_LAYERS))
+    # A lane is covered when some area polygon covers it; such an area's bounds contain the lane's bounds, so only
+    # those (area, lane) pairs go to GEOS, in one call.
+    lane_idx = np.flatnonzero(lane)
+    lb, ab = bounds[lane_idx], bounds[area_idx]
+    pair_l, pair_a = np.nonzero(
+        (ab[None, :, 0] <= lb[:, None, 0]) & (ab[None, :, 1] <= lb[:, None, 1])
+        & (ab[None, :, 2] >= lb[:, None, 2]) & (ab[None, :, 3] >= lb[:, None, 3])
+    )
     lane_in_area = np.zeros(layers.shape[0], dtype=bool)
-    for j in np.flatnonzero(lane):
-        lane_in_area[j] = bool(area_idx.size) and bool(shapely.covers(polys[area_idx], polys[j]).any())
+    if pair_l.size:
+        covered = shapely.covers(polys[area_idx[pair_a]], polys[lane_idx[pair_l]])
+        lane_in_area[lane_idx[pair_l[covered]]] = True
     return DrivableMap(
         tokens=sub.tokens,
         layers=layers,

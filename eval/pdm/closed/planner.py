@@ -31,6 +31,7 @@ from eval.pdm.inputs import (
     FloatArray,
     InputError,
     MapPolygons,
+    Route,
     SceneInputs,
     StrArray,
 )
@@ -44,7 +45,9 @@ class ClosedPlan:
 
     ``trajectory``: 51 timed global rear-axle states (x, y, heading; the rest 0); ``centerline: [C, 3]``;
     ``centerline_lane_ids``, ``path_found``, ``target_roadblock_id``; ``starting_lane_id`` and the candidates with
-    heading errors; ``route_roadblock_ids`` (corrected), ``route_lane_ids``; ``drivable_map`` (``MapPolygons`` in
+    heading errors; ``route_roadblock_ids`` (corrected), ``route_lane_ids``; ``red_light_lane_ids`` the interior
+    lanes of the *uncorrected* route, where the metric cache's own observation takes its red lights (golden README
+    surprise 13); ``drivable_map`` (``MapPolygons`` in
     ``PDMDrivableMap`` order); ``target_velocities_mps: [5]``; ``unrolled`` IDM arrays ``[P, 51, ...]`` (the chosen
     row extended to 51 steps); ``simulated_states: [P, 41, 11]``; ``scores`` (``ScoreResult`` of ``[P, 1]``);
     ``chosen``; ``observation_tokens``, ``collided_tokens``.
@@ -62,6 +65,7 @@ class ClosedPlan:
     starting_lane_speed_limit_mps: float | None
     route_roadblock_ids: StrArray
     route_lane_ids: StrArray
+    red_light_lane_ids: StrArray
     drivable_map: MapPolygons
     target_velocities_mps: FloatArray
     unrolled: Unrolled
@@ -70,6 +74,11 @@ class ClosedPlan:
     chosen: int
     observation_tokens: StrArray
     collided_tokens: StrArray
+
+    def metric_cache_route(self) -> Route:
+        """The route metric caching stores beside this plan: corrected roadblocks and lanes, the centreline, and the
+        uncorrected route's lanes for the red lights."""
+        return Route(self.route_roadblock_ids, self.route_lane_ids, self.centerline, self.red_light_lane_ids)
 
 
 def centerline_poses(lane_map: LaneMap, lanes: tuple[int, ...]) -> FloatArray:
@@ -156,6 +165,7 @@ def plan(
         starting_lane_speed_limit_mps=speed_limit,
         route_roadblock_ids=lane_map.block_ids[route.blocks],
         route_lane_ids=route_lane_ids,
+        red_light_lane_ids=lane_map.lane_ids[raw_route.lanes],
         drivable_map=drivable,
         target_velocities_mps=targets,
         unrolled=unrolled,
@@ -168,7 +178,8 @@ def plan(
 
 
 def with_reference(inputs: SceneInputs, closed: ClosedPlan) -> SceneInputs:
-    """``inputs`` with the PDM-Closed trajectory as the reference (``reference_kind = "pdm_closed"``)."""
+    """``inputs`` with the PDM-Closed trajectory as the reference (``reference_kind = "pdm_closed"``); map and route
+    stay (``closed.metric_cache_route()`` is the route metric caching stores)."""
     return dataclasses.replace(inputs, reference=closed.trajectory, reference_kind="pdm_closed")
 
 

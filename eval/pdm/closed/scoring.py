@@ -126,7 +126,8 @@ def score_proposals(
     """Score ``simulated: [P, 41, 11]`` in one batch (EP normalised over the P proposals) -> ``[P, 1]`` results."""
     scene = scoring_inputs(inputs, observation, centerline, route, lane_map, drivable, config)
     prepared = prepare_scene(scene, scorer_config, with_history=False)
-    return score_states(prepared, simulated, scorer_config, (4.0,), pairwise=False)
+    # The planner only ranks its proposals: no map-object causes (NavSim's scorer has none either).
+    return score_states(prepared, simulated, scorer_config, (4.0,), pairwise=False, map_causes=False)
 
 
 __all__ = ["forecast_tracks", "score_proposals", "scoring_inputs"]

@@ -177,22 +177,41 @@ def _segment_derivatives(
     return out
 
 
+#: State columns the comfort bounds read, in ``comfort_columns`` order.
+COMFORT_COLUMNS: tuple[int, ...] = (
+    StateIndex.ACCELERATION_X,
+    StateIndex.ACCELERATION_Y,
+    StateIndex.ANGULAR_VELOCITY,
+    StateIndex.ANGULAR_ACCELERATION,
+    StateIndex.HEADING,
+)
+
+
+def comfort_columns(states: FloatArray) -> FloatArray:
+    """``states [..., S, 11]`` -> the columns the bounds read, contiguous ``[5, ..., S]`` (COMFORT_COLUMNS order)."""
+    return np.ascontiguousarray(np.moveaxis(states[..., list(COMFORT_COLUMNS)], -1, 0))
+
+
 def comfort_bounds_of_prefixes(
-    states: FloatArray, lengths: tuple[int, ...], rear_axle_to_center_m: float, config: ScorerConfig
+    states: FloatArray | None,
+    lengths: tuple[int, ...],
+    rear_axle_to_center_m: float,
+    config: ScorerConfig,
+    columns: FloatArray | None = None,
 ) -> BoolArray:
     """``ego_is_comfortable`` of every prefix ``states[:, :n]`` at once -> ``[P, len(lengths), 6]`` bool.
 
     The Savitzky-Golay filters are linear, so each prefix's scipy filter is applied as a cached matrix (equal to
-    scipy's output to ~1e-15 before NavSim's rounding to 8 decimals).
+    scipy's output to ~1e-15 before NavSim's rounding to 8 decimals). ``columns``: ``comfort_columns(states)``
+    when already gathered (``states`` may then be None).
     """
-    total = states.shape[1]
+    ax, ay, w, alpha, heading_raw = comfort_columns(states) if columns is None else columns
+    total = ax.shape[-1]
     d = rear_axle_to_center_m
-    w = states[..., StateIndex.ANGULAR_VELOCITY]
-    alpha = states[..., StateIndex.ANGULAR_ACCELERATION]
-    lon_center = (states[..., StateIndex.ACCELERATION_X] + d * w**2) + d * alpha
-    lat_center = (states[..., StateIndex.ACCELERATION_Y] + 0.0 * w**2) + 0.0 * alpha
-    magnitude = np.hypot(states[..., StateIndex.ACCELERATION_X], states[..., StateIndex.ACCELERATION_Y])
-    heading = phase_unwrap(states[..., StateIndex.HEADING])
+    lon_center = (ax + d * w**2) + d * alpha
+    lat_center = (ay + 0.0 * w**2) + 0.0 * alpha
+    magnitude = np.hypot(ax, ay)
+    heading = phase_unwrap(heading_raw)
     dec, dt = config.comfort_decimals, config.interval_s
     acc_f = _prefix_filters(lengths, total, config.accel_window, config.accel_poly_order, 0, dt)
     acc = np.round(np.stack([lon_center, lat_center, magnitude]) @ acc_f.T, decimals=dec)  # [3, P, S]
@@ -239,9 +258,13 @@ def history_comfort(
     if history is None:
         return np.ones((num_p, h)), np.ones((num_p, h, len(COMFORT_BOUND_NAMES)), dtype=bool)
     last = int(horizon_frames.max()) + 1
-    padded = np.concatenate([np.broadcast_to(history, (num_p,) + history.shape), states[:, :last]], axis=1)
+    # Only the columns the bounds read are padded: [5, P, Hh + last].
+    past = comfort_columns(history)[:, None, :]
+    padded = np.concatenate(
+        [np.broadcast_to(past, (past.shape[0], num_p, past.shape[2])), comfort_columns(states[:, :last])], axis=-1
+    )
     lengths = tuple(int(history.shape[0] + n + 1) for n in horizon_frames)
-    bounds = comfort_bounds_of_prefixes(padded, lengths, rear_axle_to_center_m, config)
+    bounds = comfort_bounds_of_prefixes(None, lengths, rear_axle_to_center_m, config, columns=padded)
     return bounds.all(axis=-1).astype(np.float64), bounds
 
 

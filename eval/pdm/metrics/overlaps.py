@@ -138,17 +138,33 @@ def _narrow_phase(
 
 
 def broad_phase(
-    obstacles: Obstacles, box_bounds: FloatArray, frames: IntArray, active: BoolArray | None, obs: IntArray
+    obstacles: Obstacles,
+    box_bounds: FloatArray,
+    frames: IntArray,
+    active: BoolArray | None,
+    obs: IntArray,
+    shifts: FloatArray | None = None,
 ) -> tuple[IntArray, IntArray, IntArray]:
     """Candidate (row, column, obstacle) ``[K]`` whose bounds overlap: ``box_bounds [P, F, 4]`` vs the bounds of
     obstacles ``obs`` at ``frames [F]`` (present ones only, where ``active [P, F]``). Per (obstacle, column) the
-    union of the column's boxes is tested first."""
+    union of the column's boxes is tested first. With ``shifts [P, F, 2]`` the boxes of column ``c`` are those of
+    ``box_bounds[:, c // R]`` (``R = F / box_bounds.shape[1]``) moved by ``shifts[:, c]``."""
     empty = np.zeros(0, dtype=np.int64)
     ob = obstacles.bounds[obs[:, None], frames[None, :]]  # [O, F, 4]; NaN where absent never overlaps
     # union per column over all rows (inactive ones too: a superset); fmin / fmax skip NaN rows
-    col = np.concatenate(
-        [np.fmin.reduce(box_bounds[..., :2], axis=0), np.fmax.reduce(box_bounds[..., 2:], axis=0)], axis=-1
-    )  # [F, 4]
+    lo = np.fmin.reduce(box_bounds[..., :2], axis=0)
+    hi = np.fmax.reduce(box_bounds[..., 2:], axis=0)  # [F', 2]
+    if shifts is not None:
+        # min(b + s) >= min(b) + min(s) in floats too (rounding is monotonic): a superset of the moved union
+        rep = frames.shape[0] // box_bounds.shape[1]
+        col = np.concatenate(
+            [np.repeat(lo, rep, axis=0) + np.fmin.reduce(shifts, axis=0),
+             np.repeat(hi, rep, axis=0) + np.fmax.reduce(shifts, axis=0)],
+            axis=-1,
+        )
+    else:
+        rep = 1
+        col = np.concatenate([lo, hi], axis=-1)  # [F, 4]
     coarse = (
         (col[None, :, 0] <= ob[..., 2])
         & (ob[..., 0] <= col[None, :, 2])
@@ -159,7 +175,11 @@ def broad_phase(
     oi, fi = np.nonzero(coarse)
     if oi.size == 0:
         return empty, empty, empty
-    qb = box_bounds[:, fi]  # [P, K, 4]
+    qb = box_bounds[:, fi // rep]  # [P, K, 4]
+    if shifts is not None:
+        # bounds(corners + s) == bounds(corners) + s exactly: rounding of c + s is monotonic in c
+        sh = shifts[:, fi]
+        qb = qb + np.concatenate([sh, sh], axis=-1)
     o_b = ob[oi, fi]  # [K, 4]
     cand = (
         (qb[..., 0] <= o_b[:, 2])
@@ -196,13 +216,7 @@ def dense_box_overlaps(
     rep = num_f // base.shape[1]
     if box_bounds is None:
         box_bounds = quad_bounds(base)
-    if shifts is not None:
-        # bounds(corners + s) == bounds(corners) + s exactly: rounding of c + s is monotonic in c
-        two = np.concatenate([shifts, shifts], axis=-1).reshape(num_p, -1, rep, 4)
-        qb = (box_bounds[:, :, None, :] + two).reshape(num_p, num_f, 4)
-    else:
-        qb = box_bounds
-    p, f, o = broad_phase(obstacles, qb, frames, active, obs)
+    p, f, o = broad_phase(obstacles, box_bounds, frames, active, obs, shifts)
     boxes = base[p, f // rep]
     if shifts is not None:
         boxes = boxes + shifts[p, f][:, None, :]

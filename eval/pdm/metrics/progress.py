@@ -105,3 +105,10 @@ def normalise_progress_pairwise(
     norm = np.maximum(masked[:1], masked)
     safe = np.where(norm > threshold_m, norm, 1.0)
     return np.where(norm > threshold_m, np.clip(raw / safe, 0.0, 1.0), 1.0)
+
+
+def normalise_progress_alone(raw: FloatArray, multiplicative: FloatArray, threshold_m: float) -> FloatArray:
+    """EP ``[P, ...]`` with every row its own batch (NavSim scoring one trajectory alone, e.g. the human filter's)."""
+    norm = raw * multiplicative
+    safe = np.where(norm > threshold_m, norm, 1.0)
+    return np.where(norm > threshold_m, np.clip(raw / safe, 0.0, 1.0), 1.0)

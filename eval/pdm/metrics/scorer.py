@@ -13,16 +13,21 @@ import shapely
 
 from eval.pdm import aggregate
 from eval.pdm.config import DEFAULT_CONFIG, ScorerConfig
-from eval.pdm.geometry import BBCoordsIndex, BoolArray, ego_coords
+from eval.pdm.geometry import BBCoordsIndex, BoolArray, ego_coords, points_in_bounds
 from eval.pdm.inputs import STATE_SIZE, FloatArray, InputError, IntArray, StateIndex, StrArray
 from eval.pdm.metrics.collision import EventTable, MetricTrace, no_at_fault_collisions
 from eval.pdm.metrics.comfort import COMFORT_BOUND_NAMES, history_comfort, v1_comfort
 from eval.pdm.metrics.direction import driving_direction_compliance, oncoming_progress, window_sums
-from eval.pdm.metrics.drivable import drivable_area_compliance
+from eval.pdm.metrics.drivable import drivable_area_compliance, off_area_cause
 from eval.pdm.metrics.ego_areas import EgoAreas, compute_ego_areas
-from eval.pdm.metrics.lane_keeping import exceeds_limit, lane_keeping
+from eval.pdm.metrics.lane_keeping import deviated_lane_cause, exceeds_where_needed, lane_keeping
 from eval.pdm.metrics.overlaps import dense_box_overlaps, quad_bounds
-from eval.pdm.metrics.progress import normalise_progress, normalise_progress_pairwise, raw_progress
+from eval.pdm.metrics.progress import (
+    normalise_progress,
+    normalise_progress_alone,
+    normalise_progress_pairwise,
+    raw_progress,
+)
 from eval.pdm.metrics.traffic_light import traffic_light_compliance
 from eval.pdm.metrics.ttc import time_to_collision, ttc_events
 from eval.pdm.prepared import PreparedScene
@@ -48,7 +53,8 @@ ALL_HORIZONS_S: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0)
 class Intermediates:
     """Shared per-call arrays: ``coords [P, T, 5, 2]`` ego corners + centre, ``speeds [P, T]`` [m/s], ``areas``,
     ``box_events`` (ego box x obstacle, all frames), ``ttc_events`` + ``ttc_steps`` (projected boxes),
-    ``lane_exceeds [P, T]`` centre beyond the LK limit, ``direction_sums [P, T]`` DDC window sums [m]."""
+    ``lane_exceeds [P, T]`` centre beyond the LK limit (all False for proposals that cannot fail LK),
+    ``direction_sums [P, T]`` DDC window sums [m]."""
 
     coords: FloatArray
     speeds: FloatArray
@@ -62,8 +68,10 @@ class Intermediates:
 
 @dataclass(frozen=True)
 class Explanation:
-    """Why a metric failed: ``time_idx: [P, H]`` first failing 0.1 s frame (-1 none), ``cause: [P, H] str`` the
-    obstacle token (agent track / ``red_light_<id>``), or the failed comfort bound, '' where none applies."""
+    """Why a metric failed: ``time_idx: [P, H]`` first failing 0.1 s frame (-1 none), ``cause: [P, H] str``: NC, TTC
+    the agent track token; TLC ``red_light_<id>``; DDC the off-route polygon holding the centre; DAC
+    ``"<corner>:<nearest drivable-area token or none>"``; LK the on-route lane the ego deviated from (or
+    ``centerline``); HC the failed comfort bound; '' where it did not fail."""
 
     time_idx: IntArray
     cause: StrArray
@@ -127,10 +135,16 @@ def compute_intermediates(prepared: PreparedScene, states: FloatArray, config: S
         config.interval_s,
         config.ttc_stopped_speed_mps,
         box_bounds,
+        box_events,
     )
     centers = coords[:, :, BBCoordsIndex.CENTER]
-    exceeds = exceeds_limit(
-        prepared.centerline, prepared.lane_keeping_band, centers, config.lane_keeping_deviation_limit_m
+    exceeds = exceeds_where_needed(
+        prepared.centerline,
+        prepared.lane_keeping_band,
+        centers,
+        config.lane_keeping_deviation_limit_m,
+        areas.center_in_intersection,
+        config.lane_keeping_frames,
     )
     sums = window_sums(
         oncoming_progress(centers, areas.oncoming, areas.center_in_intersection),
@@ -148,15 +162,23 @@ def off_route_cause(prepared: PreparedScene, centers: FloatArray, time_idx: IntA
     if failing.size == 0:
         return cause.astype(str)
     points = centers[failing[:, 0], time_idx[failing[:, 0], failing[:, 1]]]
-    off_route = np.setdiff1d(dmap.lane_idx, dmap.on_route_lane_idx)
-    others = np.setdiff1d(np.arange(dmap.tokens.shape[0]), np.concatenate([dmap.lane_idx, dmap.intersection_idx]))
+    is_lane = np.zeros(dmap.tokens.shape[0], dtype=bool)
+    is_lane[dmap.lane_idx] = True
+    off_route_mask, other_mask = is_lane.copy(), ~is_lane
+    off_route_mask[dmap.on_route_lane_idx] = False
+    other_mask[dmap.intersection_idx] = False
+    off_route, others = np.flatnonzero(off_route_mask), np.flatnonzero(other_mask)
+    in_box = points_in_bounds(points, dmap.bounds)  # [K, M]: only these can contain the point
     found = np.zeros(points.shape[0], dtype=bool)
     for group in (off_route, others):
         for m in group:
-            inside = ~found & shapely.contains_xy(dmap.polygons[m], points[:, 0], points[:, 1])
+            cand = np.flatnonzero(in_box[:, m] & ~found)
+            if cand.size == 0:
+                continue
+            inside = cand[shapely.contains_xy(dmap.polygons[m], points[cand, 0], points[cand, 1])]
             rows = failing[inside]
             cause[rows[:, 0], rows[:, 1]] = dmap.tokens[m]
-            found |= inside
+            found[inside] = True
     return cause.astype(str)
 
 
@@ -171,18 +193,26 @@ def score_states(
     config: ScorerConfig = DEFAULT_CONFIG,
     horizons_s: tuple[float, ...] = (4.0,),
     pairwise: bool = False,
+    alone_rows: int = 0,
+    map_causes: bool = True,
 ) -> ScoreResult:
     """Score ``states [P, T, 11]`` (rear axle, global, 0.1 s) at each horizon -> ``ScoreResult`` of ``[P, H]``.
 
     ``pairwise=False``: one NavSim batch (EP normalised over all P rows). ``pairwise=True``: row 0 is the
     reference; row ``i >= 1`` equals NavSim scoring ``[states[0], states[i]]`` (row 0 is normalised alone).
+    ``alone_rows``: the last rows are each scored as NavSim's human-penalty filter scores the human, alone (EP
+    normalised by itself) and without the past trajectory (HC 1); the other rows are scored as if they were absent.
+    ``map_causes=False`` leaves the map-object causes of DAC, DDC and LK empty (their frames stay).
     """
     if states.ndim != 3 or states.shape[2] != STATE_SIZE:
         raise InputError("states", f"expected [P, T, {STATE_SIZE}], got {states.shape}", prepared.token)
     num_p, num_t = states.shape[:2]
     if num_t > prepared.num_frames:
         raise InputError("states", f"{num_t} frames but the scene has {prepared.num_frames}", prepared.token)
-    if pairwise and num_p < 1:
+    if not 0 <= alone_rows <= num_p:
+        raise InputError("alone_rows", f"must be in 0 ... {num_p}, got {alone_rows}", prepared.token)
+    num_main = num_p - alone_rows
+    if pairwise and num_main < 1:
         raise InputError("states", "pairwise mode needs the reference in row 0", prepared.token)
     hf = horizon_frames(tuple(horizons_s), num_t, config.interval_s)
     inter = compute_intermediates(prepared, states, config)
@@ -226,31 +256,47 @@ def score_states(
     )
     lk = lane_keeping(inter.lane_exceeds, areas.center_in_intersection, hf, config.lane_keeping_frames)
     r2c = prepared.vehicle.rear_axle_to_center_m
-    hc, hc_bounds = history_comfort(states, prepared.history_states, hf, r2c, config)
+    history = prepared.history_states if num_main else None  # no main rows: nothing to pad
+    hc, hc_bounds = history_comfort(states[:num_main], history, hf, r2c, config)
+    if alone_rows:
+        hc_alone, bounds_alone = history_comfort(states[num_main:], None, hf, r2c, config)
+        hc, hc_bounds = np.concatenate([hc, hc_alone]), np.concatenate([hc_bounds, bounds_alone])
     comfort_c = v1_comfort(states, hf, r2c, config)
     raw = raw_progress(
         prepared.centerline, prepared.centerline_xy, inter.coords[:, :, BBCoordsIndex.CENTER], hf
     )
     product = aggregate.multiplicative_product(nc.score, dac.score, ddc.score, tlc.score)
-    if pairwise:
-        ep = normalise_progress_pairwise(raw, product, config.progress_distance_threshold_m)
+    threshold = config.progress_distance_threshold_m
+    main = slice(0, num_main)
+    if num_main == 0:
+        ep = np.zeros((0,) + raw.shape[1:])
+    elif pairwise:
+        ep = normalise_progress_pairwise(raw[main], product[main], threshold)
     else:
-        ep = normalise_progress(raw, product, config.progress_distance_threshold_m)
+        ep = normalise_progress(raw[main], product[main], threshold)
+    if alone_rows:
+        ep = np.concatenate([ep, normalise_progress_alone(raw[num_main:], product[num_main:], threshold)])
     weighted = aggregate.weighted_metrics(ep, ttc.score, lk.score, hc)
     score = aggregate.pdm_score_without_ec(product, weighted, config)
     tokens = obstacles.tokens
     failed_bound = np.where(
         hc_bounds.all(axis=-1), "", np.asarray(COMFORT_BOUND_NAMES)[np.argmin(hc_bounds, axis=-1)]
     )
+    centers = inter.coords[:, :, BBCoordsIndex.CENTER]
+    if map_causes:
+        dmap = prepared.drivable_map
+        dac_cause = off_area_cause(dmap, inter.coords, dac.time_idx, config.explanation_radius_m)
+        ddc_cause = off_route_cause(prepared, centers, ddc.time_idx)
+        lk_cause = deviated_lane_cause(dmap, prepared.centerline, centers, lk.time_idx, prepared.centerline_xy)
+    else:
+        dac_cause = ddc_cause = lk_cause = np.full(dac.time_idx.shape, "")
     explanations = {
         "no_at_fault_collisions": _explain(nc, tokens),
-        "drivable_area_compliance": _explain(dac, tokens),
-        "driving_direction_compliance": Explanation(
-            ddc.time_idx, off_route_cause(prepared, inter.coords[:, :, BBCoordsIndex.CENTER], ddc.time_idx)
-        ),
+        "drivable_area_compliance": Explanation(dac.time_idx, dac_cause),
+        "driving_direction_compliance": Explanation(ddc.time_idx, ddc_cause),
         "traffic_light_compliance": _explain(tlc, tokens),
         "time_to_collision_within_bound": _explain(ttc, tokens),
-        "lane_keeping": _explain(lk, tokens),
+        "lane_keeping": Explanation(lk.time_idx, lk_cause),
         "history_comfort": Explanation(np.full(hc.shape, -1, dtype=np.int64), failed_bound.astype(str)),
     }
     return ScoreResult(

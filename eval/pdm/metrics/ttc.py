@@ -28,33 +28,50 @@ def ttc_events(
     interval_s: float,
     stopped_speed_mps: float,
     box_bounds: FloatArray | None = None,
+    box_events: EventTable | None = None,
 ) -> tuple[EventTable, IntArray]:
-    """Projected-box x obstacle events ``(proposal, frame t, obstacle)`` and their projection step ``[K]``
-    (``box_bounds [P, T, 4]``: bounds of the ego boxes ``coords[..., :4, :]`` when already known)."""
+    """Projected-box x obstacle events ``(proposal, frame t, obstacle)`` and their projection step ``[K]``, unsorted
+    (``box_bounds [P, T, 4]``: bounds of the ego boxes ``coords[..., :4, :]`` when already known; ``box_events``:
+    the unprojected ego-box x obstacle table of the same boxes, which then supplies the events of a 0-frame step)."""
     num_p, num_t = speeds.shape
     max_k = max(future_frames)
     n_eval = num_t - max_k  # frames t = 0 .. num_t - 1 - max_k
+    empty = np.zeros(0, dtype=np.int64)
     if n_eval <= 0 or num_p == 0:
-        empty = np.zeros(0, dtype=np.int64)
         return EventTable(empty, empty, empty), empty
     active = speeds[:, :n_eval] >= stopped_speed_mps  # slower egos are skipped by NavSim
-    n_steps = len(future_frames)
-    heading, speed = headings[:, :n_eval], speeds[:, :n_eval]
-    dxy = np.stack([np.cos(heading) * speed, np.sin(heading) * speed], axis=-1)  # [P, n_eval, 2]
-    deltas = np.array([float(k) * interval_s for k in future_frames])
-    shifts = dxy[:, :, None] * deltas[None, None, :, None]  # [P, n_eval, S, 2]
     steps = np.asarray(future_frames, dtype=np.int64)
-    frames = (np.arange(n_eval)[:, None] + steps[None, :]).reshape(-1)  # column t * S + s -> frame t + k_s
-    p, col, o = dense_box_overlaps(
-        obstacles,
-        coords[:, :n_eval],
-        frames,
-        np.repeat(active, n_steps, axis=1),
-        include_red_lights=False,  # NavSim skips red lights
-        shifts=shifts.reshape(num_p, n_eval * n_steps, 2),
-        box_bounds=None if box_bounds is None else box_bounds[:, :n_eval],
-    )
-    return EventTable(p, col // n_steps, o), col % n_steps
+    # A 0-frame step tests the unprojected boxes against their own frame: those are the box table's events.
+    reuse = box_events is not None and bool((steps == 0).any())
+    projected = np.flatnonzero(steps != 0) if reuse else np.arange(steps.size)
+    n_proj = projected.size
+    p = col = o = empty
+    if n_proj:
+        heading, speed = headings[:, :n_eval], speeds[:, :n_eval]
+        dxy = np.stack([np.cos(heading) * speed, np.sin(heading) * speed], axis=-1)  # [P, n_eval, 2]
+        deltas = np.array([float(future_frames[s]) * interval_s for s in projected])
+        shifts = dxy[:, :, None] * deltas[None, None, :, None]  # [P, n_eval, S', 2]
+        frames = (np.arange(n_eval)[:, None] + steps[projected][None, :]).reshape(-1)  # column t * S' + s
+        p, col, o = dense_box_overlaps(
+            obstacles,
+            coords[:, :n_eval],
+            frames,
+            np.repeat(active, n_proj, axis=1),
+            include_red_lights=False,  # NavSim skips red lights
+            shifts=shifts.reshape(num_p, n_eval * n_proj, 2),
+            box_bounds=None if box_bounds is None else box_bounds[:, :n_eval],
+        )
+    t, step = (col // n_proj, projected[col % n_proj]) if n_proj else (empty, empty)
+    if reuse:
+        ev = box_events
+        keep = (ev.frame < n_eval) & ~obstacles.is_red_light[ev.obstacle]
+        keep[keep] = active[ev.proposal[keep], ev.frame[keep]]
+        zero = int(np.flatnonzero(steps == 0)[0])
+        p = np.concatenate([p, ev.proposal[keep]])
+        t = np.concatenate([t, ev.frame[keep]])
+        o = np.concatenate([o, ev.obstacle[keep]])
+        step = np.concatenate([step, np.full(int(keep.sum()), zero, dtype=np.int64)])
+    return EventTable(p, t, o), step.astype(np.int64)
 
 
 def time_to_collision(
