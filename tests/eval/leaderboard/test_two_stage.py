@@ -48,7 +48,7 @@ def test_the_human_filter_skips_stage_two_frames_as_navsim_skips_synthetic_frame
     from eval.pdm import score
 
     directory = tmp_path / "scenes"
-    synth(4, 13, "test", directory, progress=False, two_stage=2)  # seed 13: the filter would change a follow-up
+    synth(4, 2, "test", directory, progress=False, two_stage=2)  # seed 2: the filter would change a follow-up
     scenes = list(read_scenes(directory))
     # a plan that fails often (a hard swerve), so that the filter would have something to change
     swerve = np.stack([np.arange(1, 9) * 3.0, np.arange(1, 9) ** 2 * 0.25, np.zeros(8)], axis=1)
