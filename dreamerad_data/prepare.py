@@ -7,7 +7,8 @@
 * ``map`` = the drivable map within the radius in ``PDMDrivableMap`` order (``MetricCache.drivable_area_map``),
   followed by the scene's polygons of non-drivable layers (roadblock connectors, crosswalks, ...);
 * ``route`` = the corrected route roadblocks, their lanes (``MetricCache.route_lane_ids``) and the Dijkstra
-  centreline (``MetricCache.centerline``).
+  centreline (``MetricCache.centerline``), and the uncorrected route's lanes whose red lights are obstacles
+  (``Route.red_light_lane_ids``).
 
 The lane graph, agents, lights and the human past / future are kept.
 """
@@ -25,7 +26,7 @@ from dreamerad_data.scene import Scene
 from dreamerad_data.scene_shards import open_scene_shards, read_scenes, scene_writer
 from dreamerad_data.shards import prepare_output_directory
 from eval.pdm.closed import DEFAULT_CLOSED_CONFIG, ClosedConfig, ClosedPlan, plan
-from eval.pdm.inputs import DRIVABLE_MAP_LAYERS, MapPolygons, Polygons, Route, SceneInputs
+from eval.pdm.inputs import DRIVABLE_MAP_LAYERS, MapPolygons, Polygons, SceneInputs
 
 #: Rows per output shard unless told otherwise.
 DEFAULT_SHARD_SIZE = 500
@@ -59,7 +60,7 @@ def prepared_inputs(inputs: SceneInputs, closed: ClosedPlan) -> SceneInputs:
         reference=closed.trajectory,
         reference_kind="pdm_closed",
         map=_merged_map(inputs.map, closed.drivable_map),
-        route=Route(closed.route_roadblock_ids, closed.route_lane_ids, closed.centerline),
+        route=closed.metric_cache_route(),
     )
 
 

@@ -25,9 +25,10 @@ from eval.pdm.inputs import (
     SceneInputs,
     TrafficLights,
     VehicleParameters,
+    str_array,
 )
 
-SCENE_SCHEMA_VERSION = 1
+SCENE_SCHEMA_VERSION = 2
 
 _F64 = pa.float64()
 _I64 = pa.int64()
@@ -98,6 +99,8 @@ SCENE_SCHEMA: pa.Schema = pa.schema(
         pa.field("route_roadblock_ids", pa.list_(_STR), nullable=False),
         pa.field("route_lane_ids", pa.list_(_STR), nullable=False),
         pa.field("route_centerline", pa.list_(_fsl(3)), nullable=False),
+        # lanes whose red lights are obstacles (the uncorrected route); null = the route's lanes
+        pa.field("route_red_light_lane_ids", pa.list_(_STR), nullable=True),
         # agents over the scoring frames and past detections: [A][T][8]
         pa.field("agent_tokens", pa.list_(_STR), nullable=False),
         pa.field("agent_types", pa.list_(_STR), nullable=False),
@@ -217,6 +220,10 @@ def scenes_to_table(scenes: Sequence[Scene]) -> pa.Table:
         "route_roadblock_ids": _strings([i.route.roadblock_ids for i in inp]),
         "route_lane_ids": _strings([i.route.lane_ids for i in inp]),
         "route_centerline": _list_of_rows([i.route.centerline for i in inp], 3, _F64),
+        "route_red_light_lane_ids": pa.array(
+            [None if i.route.red_light_lane_ids is None else [str(v) for v in i.route.red_light_lane_ids] for i in inp],
+            pa.list_(_STR),
+        ),
     }
     for prefix, tracks in (("agent", [i.agents for i in inp]), ("past_agent", [i.past_agents for i in inp])):
         columns[f"{prefix}_tokens"] = _strings([t.tokens for t in tracks])
@@ -265,8 +272,6 @@ class _Column:
 
 
 def _str_rows(column: pa.ChunkedArray) -> list[np.ndarray]:
-    from eval.pdm.inputs import str_array
-
     return [str_array(v) for v in column.to_pylist()]
 
 
@@ -328,6 +333,7 @@ def table_to_scenes(table: pa.Table, source: str = "table") -> list[Scene]:
             "past_agent_tokens", "past_agent_types", "traffic_light_ids",
         )
     }
+    red_light_lanes = col("route_red_light_lane_ids").to_pylist()
     tracks = {
         prefix: (
             _Column(col(f"{prefix}_time_us"), None, i64),
@@ -371,7 +377,10 @@ def table_to_scenes(table: pa.Table, source: str = "table") -> list[Scene]:
                 roadblock_table_ids=strs["roadblock_ids"][r],
                 roadblock_kinds=strs["roadblock_kinds"][r],
             ),
-            route=Route(strs["route_roadblock_ids"][r], strs["route_lane_ids"][r], centerline.row(r)),
+            route=Route(
+                strs["route_roadblock_ids"][r], strs["route_lane_ids"][r], centerline.row(r),
+                None if red_light_lanes[r] is None else str_array(red_light_lanes[r]),
+            ),
             agents=_agent_tracks(tracks["agent"], strs, "agent", r),
             past_agents=_agent_tracks(tracks["past_agent"], strs, "past_agent", r),
             traffic_lights=TrafficLights(

@@ -42,6 +42,10 @@ def test_prepared_scene_holds_what_navsim_metric_caching_stores():
     assert drivable.tokens.tolist() == [d["token"] for d in out["drivable_map"]]
     assert drivable.layers.tolist() == [d["layer"] for d in out["drivable_map"]]
     assert inputs.route.lane_ids.tolist() == out["route_lane_ids"]
+    # Red lights come from the uncorrected route, as metric caching takes them: the lanes of the given roadblocks.
+    given = set(record["route_roadblock_ids"])
+    uncorrected = {lane for lane, block in zip(inputs.lanes.lane_ids, inputs.lanes.roadblock_ids) if block in given}
+    assert uncorrected and set(inputs.route.red_light_lane_ids.tolist()) == uncorrected
     np.testing.assert_allclose(inputs.route.centerline[:, :2], np.asarray(out["centerline"])[:, :2], atol=1e-4)
     # Re-planning a prepared scene gives the same trajectory.
     np.testing.assert_array_equal(plan(inputs).trajectory.states, inputs.reference.states)

@@ -105,3 +105,16 @@ def test_validate_names_token_and_field():
         dataclasses.replace(scene, inputs=dataclasses.replace(scene.inputs, map=bad_map)).validate()
     with pytest.raises(InputError, match="identity.split"):
         dataclasses.replace(scene, identity=dataclasses.replace(scene.identity, split="training")).validate()
+
+
+def test_red_light_lanes_of_the_uncorrected_route_round_trip_and_none_stays_none():
+    import dataclasses
+
+    rng = np.random.default_rng(3)
+    plain = random_scene(rng, lanes=3)
+    route = dataclasses.replace(plain.inputs.route, red_light_lane_ids=np.array(["lane_a", "lane_b"]))
+    with_lanes = dataclasses.replace(plain, inputs=dataclasses.replace(plain.inputs, route=route))
+    back = table_to_scenes(_parquet_round_trip(scenes_to_table([plain, with_lanes])))
+    assert back[0].inputs.route.red_light_lane_ids is None
+    assert list(back[1].inputs.route.red_light_lane_ids) == ["lane_a", "lane_b"]
+    assert_same(back[1], with_lanes)

@@ -8,6 +8,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from dreamerad_data.schema import SCENE_SCHEMA_VERSION
 from dreamerad_data.scene_shards import find_scene, open_scene_shards, read_scenes, scene_writer
 from dreamerad_data.shards import ShardError, prepare_output_directory, sha256_file
 from scene_factory import assert_same, random_scene
@@ -31,7 +32,7 @@ def test_writer_rolls_shards_and_manifest_records_everything(tmp_path):
     manifest = json.loads((tmp_path / "s" / "manifest.json").read_text())
     assert [s["rows"] for s in manifest["shards"]] == [3, 3, 1]
     assert manifest["total_rows"] == 7 and manifest["complete"] is True
-    assert manifest["schema_version"] == 1 and manifest["kind"] == "scenes"
+    assert manifest["schema_version"] == SCENE_SCHEMA_VERSION and manifest["kind"] == "scenes"
     assert manifest["config"] == {"test": 1}
     assert set(manifest["library_versions"]) >= {"numpy", "shapely", "pyarrow", "scipy"}
     assert manifest["toolkit_version"]
@@ -128,7 +129,7 @@ def test_schema_version_mismatch_in_manifest_is_named(tmp_path):
     manifest = json.loads((out / "manifest.json").read_text())
     manifest["schema_version"] = 99
     (out / "manifest.json").write_text(json.dumps(manifest))
-    with pytest.raises(ShardError, match="manifest.json: schema version 99, this toolkit reads version 1"):
+    with pytest.raises(ShardError, match=f"manifest.json: schema version 99, this toolkit reads version {SCENE_SCHEMA_VERSION}"):
         list(read_scenes(out))
 
 
