@@ -23,9 +23,8 @@ from typing import Any, Callable
 
 import torch
 import torch.nn as nn
-import torch.nn.functional as F
 
-from dreamerad_models.world_model import Mlp
+from dreamerad_models.world_model import Attention, Mlp
 
 #: Reward dimensions (METRIC_COLUMNS order) and reward steps (horizons 0.5 .. 4.0 s).
 REWARD_DIMENSIONS = 8
@@ -67,35 +66,17 @@ class RewardModelConfig:
             raise ValueError(f"RewardModelConfig.position_scale_m must be > 0, got {self.position_scale_m}")
 
 
-class CrossAttention(nn.Module):
-    """Multi-head attention ``q [N, S, D], kv [N, S', D] -> [N, S, D]``; ``mask [S, S']`` bool, True = may attend."""
-
-    def __init__(self, width: int, heads: int) -> None:
-        super().__init__()
-        self.heads = heads
-        self.q = nn.Linear(width, width)
-        self.kv = nn.Linear(width, 2 * width)
-        self.out = nn.Linear(width, width)
-
-    def forward(self, x: torch.Tensor, context: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
-        n, s, d = x.shape
-        q = self.q(x).view(n, s, self.heads, d // self.heads).transpose(1, 2)
-        k, v = self.kv(context).view(n, context.shape[1], 2, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
-        y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
-        return self.out(y.transpose(1, 2).reshape(n, s, d))
-
-
 class QueryBlock(nn.Module):
     """``q [N, S, D], context [N, S', D] -> [N, S, D]``: pre-norm cross-attention then MLP, residual."""
 
     def __init__(self, width: int, heads: int, mlp_ratio: float) -> None:
         super().__init__()
         self.norm_q, self.norm_mlp = nn.LayerNorm(width), nn.LayerNorm(width)
-        self.attn = CrossAttention(width, heads)
+        self.attn = Attention(width, heads)
         self.mlp = Mlp(width, mlp_ratio)
 
     def forward(self, q: torch.Tensor, context: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
-        q = q + self.attn(self.norm_q(q), context, mask)
+        q = q + self.attn(self.norm_q(q), context, mask=mask)
         return q + self.mlp(self.norm_mlp(q))
 
 

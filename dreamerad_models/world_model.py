@@ -68,7 +68,8 @@ class Mlp(nn.Module):
 
 
 class Attention(nn.Module):
-    """Multi-head attention ``q [N, S, D], kv [N, S', D] -> [N, S, D]`` (optionally causal)."""
+    """Multi-head attention ``q [N, S, D], kv [N, S', D] -> [N, S, D]``; causal, or ``mask [S, S']`` bool (True = may
+    attend)."""
 
     def __init__(self, width: int, heads: int) -> None:
         super().__init__()
@@ -77,12 +78,14 @@ class Attention(nn.Module):
         self.kv = nn.Linear(width, 2 * width)
         self.out = nn.Linear(width, width)
 
-    def forward(self, x: torch.Tensor, context: torch.Tensor | None = None, causal: bool = False) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, context: torch.Tensor | None = None, causal: bool = False, mask: torch.Tensor | None = None
+    ) -> torch.Tensor:
         context = x if context is None else context
         n, s, d = x.shape
         q = self.q(x).view(n, s, self.heads, d // self.heads).transpose(1, 2)
         k, v = self.kv(context).view(n, context.shape[1], 2, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
-        y = F.scaled_dot_product_attention(q, k, v, is_causal=causal)
+        y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, is_causal=causal)
         return self.out(y.transpose(1, 2).reshape(n, s, d))
 
 
