@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 import torch
 
-from dreamerad_data.latents import FRAMES, LatentFrame, latent_writer
 from dreamerad_models.distributed import DistributedContext, rank_slice
 from dreamerad_models.train_world_model import WorldModelTrainConfig, train_world_model
 from dreamerad_models.world_model import WorldModel, tiny
@@ -42,16 +41,8 @@ _RANK_SCRIPT = textwrap.dedent(
 
 
 @pytest.fixture(scope="module")
-def latent_dir(tmp_path_factory):
-    """Six clips whose latents drift with the action: frame f of clip k is sin(f * speed_k + phase)."""
-    path = tmp_path_factory.mktemp("ddp") / "latents"
-    phase = np.linspace(0, np.pi, L * C).reshape(L, C)
-    with latent_writer(path, {"latent_tokens": L, "latent_channels": C}, 64) as writer:
-        for k in range(6):
-            speed = 0.2 + 0.1 * k
-            for f in FRAMES:
-                writer.write(LatentFrame(f"s{k}", 0, f, np.array([speed, 0.0, 0.0]), 0.8 * np.sin(f * speed + phase)))
-    return path
+def latent_dir(drifting_latents):
+    return drifting_latents
 
 
 def test_rank_slices_are_disjoint_and_cover_the_global_batch():

@@ -7,7 +7,6 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from dreamerad_data.latents import FRAMES, LatentFrame, latent_writer
 from dreamerad_models.commands import train as train_command
 from dreamerad_models.ema import ema_copy, ema_update
 from dreamerad_models.shortcut import sample_step_and_time, shortcut_targets
@@ -18,20 +17,11 @@ from dreamerad_models.train_world_model import (
     train_world_model,
 )
 
-L, C = 16, 8
 
 
 @pytest.fixture(scope="module")
-def latent_dir(tmp_path_factory):
-    """Six clips whose latents drift with the action: frame f of clip k is sin(f * speed_k + phase)."""
-    path = tmp_path_factory.mktemp("stages") / "latents"
-    phase = np.linspace(0, np.pi, L * C).reshape(L, C)
-    with latent_writer(path, {"latent_tokens": L, "latent_channels": C}, 64) as writer:
-        for k in range(6):
-            speed = 0.2 + 0.1 * k
-            for f in FRAMES:
-                writer.write(LatentFrame(f"s{k}", 0, f, np.array([speed, 0.0, 0.0]), 0.8 * np.sin(f * speed + phase)))
-    return path
+def latent_dir(drifting_latents):
+    return drifting_latents
 
 
 def test_stage_one_is_flow_matching_then_stage_two_shortcut_forcing():
