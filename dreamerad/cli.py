@@ -34,7 +34,7 @@ GROUPS: dict[str, GroupRef] = {
         "dreamerad_models.imagine", "imagine_command", "Decode a world-model rollout beside the ground truth (torch, extra viz)."
     ),
     "train": GroupRef(
-        "dreamerad_models.commands", "train", "Train the BEV autoencoder and the shortcut-forcing world model (torch)."
+        "dreamerad_models.commands", "train", "Train the autoencoder, world model, reward model, SFT policy and GRPO (torch)."
     ),
     "import": GroupRef(
         "dreamerad_data.commands.importers", "import_group", "Import NavSim metric caches or MCAP files as scene shards."

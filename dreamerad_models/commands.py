@@ -10,6 +10,7 @@ import click
 
 from dreamerad_models import autoencoder, world_model
 from dreamerad_models.commands_reward import reward_model_command
+from dreamerad_models.commands_rl import grpo_command, sft_command
 from dreamerad_models.train_autoencoder import AutoencoderTrainConfig, encode_latents, train_autoencoder
 from dreamerad_models.train_world_model import WorldModelTrainConfig, train_world_model
 
@@ -18,7 +19,7 @@ _PATH = click.Path(path_type=Path)
 
 @click.group("train")
 def train() -> None:
-    """Train the BEV autoencoder and the shortcut-forcing world model."""
+    """Train the BEV autoencoder, the shortcut-forcing world model, the AD-RM reward model, the SFT policy and GRPO."""
 
 
 @train.command("autoencoder")
@@ -94,3 +95,5 @@ def latents(
 
 
 train.add_command(reward_model_command)
+train.add_command(sft_command)
+train.add_command(grpo_command)
