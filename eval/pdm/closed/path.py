@@ -72,7 +72,7 @@ class PathStack:
 
 
 def stack_paths(paths: tuple[Path, ...]) -> PathStack:
-    """Pad ``paths`` for ``interpolate_many``."""
+    """Pad ``paths`` to one vertex count (the planner gathers each proposal row's path from it)."""
     v = max(p.progress_m.shape[0] for p in paths)
     progress = np.full((len(paths), v), np.inf)
     unwrapped = np.zeros((len(paths), v, 3))
@@ -81,23 +81,6 @@ def stack_paths(paths: tuple[Path, ...]) -> PathStack:
         unwrapped[k, : p.progress_m.shape[0]] = p.unwrapped
     return PathStack(progress, unwrapped, np.array([p.progress_m.shape[0] for p in paths], dtype=np.int64),
                      np.array([p.length_m for p in paths]))
-
-
-def interpolate_many(stack: PathStack, which: IntArray, distances_m: FloatArray, min_distance_m: float = 1e-5
-                     ) -> FloatArray:
-    """``interpolate_poses`` of path ``which[k]`` at ``distances_m[k]`` for every k -> [K, 3] (same arithmetic:
-    the insertion index is the count of vertices with smaller progress)."""
-    clipped = np.minimum(np.maximum(np.asarray(distances_m, dtype=np.float64), min_distance_m), stack.length_m[which])
-    x = stack.progress_m[which]  # [K, V]
-    hi = np.minimum(np.maximum((x < clipped[:, None]).sum(axis=1), 1), stack.count[which] - 1)
-    lo = hi - 1
-    x_lo = x[np.arange(which.shape[0]), lo]
-    y_lo = stack.unwrapped[which, lo]
-    slope = (stack.unwrapped[which, hi] - y_lo) / (x[np.arange(which.shape[0]), hi] - x_lo)[:, None]
-    out = slope * (clipped - x_lo)[:, None] + y_lo
-    out[..., 2] = normalize_angle(out[..., 2])
-    out[np.isnan(out)] = 0.0
-    return out
 
 
 def linear_interpolate(x: FloatArray, y: FloatArray, x_new: FloatArray) -> FloatArray:

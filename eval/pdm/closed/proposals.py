@@ -20,16 +20,15 @@ from eval.pdm.closed.observation import Observation
 from eval.pdm.closed.path import (
     Path,
     PathStack,
-    interpolate_many,
     interpolate_poses,
     project,
     stack_paths,
     substring,
 )
 from eval.pdm.frames import normalize_angle
-from eval.pdm.geometry import ego_coords, polygons_from_corners
-from eval.pdm.idm import idm_step
-from eval.pdm.inputs import STATE_SIZE, FloatArray, IntArray, VehicleParameters
+from eval.pdm.geometry import ObjectArray
+from eval.pdm.idm import IDMConfig
+from eval.pdm.inputs import FloatArray, IntArray, VehicleParameters
 
 #: Leader array columns (NavSim ``LeadingAgentIndex``): progress [m], velocity [m/s], rear length [m].
 LEAD_PROGRESS, LEAD_VELOCITY, LEAD_LENGTH_REAR = 0, 1, 2
@@ -114,6 +113,33 @@ def corridor_table(paths: tuple[Path, ...], corridors: tuple[object, ...], obser
     )
 
 
+@dataclass(frozen=True)
+class _Rows:
+    """Per-call constants of the proposals being unrolled (hoisted out of the step loop): ``rows`` a slice of the
+    proposal axis, ``lateral: [R]`` path index, ``targets_mps: [R]``, the rows' padded path arrays
+    ``progress_m: [R, V]`` / ``unwrapped: [R, V, 3]`` / ``last: [R]`` (vertex count - 1) / ``length_m: [R]``,
+    and ``arange: [R]``."""
+
+    rows: slice
+    lateral: IntArray
+    lateral_list: list[int]
+    targets_mps: FloatArray
+    progress_m: FloatArray
+    unwrapped: FloatArray
+    last: IntArray
+    length_m: FloatArray
+    arange: IntArray
+
+
+def _rows(ctx: _Context, u: Unrolled, start: int, stop: int) -> _Rows:
+    """The constants of proposals ``start:stop`` for ``_step``."""
+    lateral = u.lateral_idx[start:stop]
+    stack = ctx.stack
+    return _Rows(slice(start, stop), lateral, lateral.tolist(), u.targets_mps[u.longitudinal_idx[start:stop]],
+                 stack.progress_m[lateral], stack.unwrapped[lateral], stack.count[lateral] - 1,
+                 stack.length_m[lateral], np.arange(stop - start))
+
+
 def _navsim_first(ctx: _Context, lateral: int, m: int, tied_cols: IntArray) -> int:
     """Among equally near objects, the one NavSim meets first: order of the STRtree of map ``m`` alone."""
     tree = shapely.STRtree(ctx.observation.polygons[m], node_capacity=ctx.config.strtree_node_capacity)
@@ -121,52 +147,68 @@ def _navsim_first(ctx: _Context, lateral: int, m: int, tied_cols: IntArray) -> i
     return min(tied_cols.tolist(), key=order.index)
 
 
-def _update_leaders(ctx: _Context, u: Unrolled, rows: IntArray, time_idx: int) -> None:
-    """``_update_leading_agents`` at step ``time_idx`` for proposals ``rows`` (in place); rows sharing a path
+def _ego_footprints(poses: FloatArray, vehicle: VehicleParameters) -> ObjectArray:
+    """Ego polygons at rear-axle ``poses: [R, 3]`` -> [R] (ring FL, RL, RR, FR, FL; the arithmetic of
+    ``ego_coords`` + ``polygons_from_corners``, corners broadcast in one expression)."""
+    headings = poses[:, 2]
+    r2c = vehicle.rear_axle_to_center_m
+    cos_h, sin_h = np.cos(headings)[:, None], np.sin(headings)[:, None]
+    cos_l, sin_l = np.cos(headings + np.pi / 2.0)[:, None], np.sin(headings + np.pi / 2.0)[:, None]
+    half_length, half_width = vehicle.length_m / 2.0, vehicle.width_m / 2.0
+    lon = np.array([half_length, -half_length, -half_length, half_length, half_length])
+    lat = np.array([half_width, half_width, -half_width, -half_width, half_width])
+    ring = np.empty((poses.shape[0], 5, 2))
+    ring[..., 0] = (poses[:, 0] + r2c * cos_h[:, 0])[:, None] + ((lat * cos_l) + (lon * cos_h))
+    ring[..., 1] = (poses[:, 1] + r2c * sin_h[:, 0])[:, None] + ((lat * sin_l) + (lon * sin_h))
+    return shapely.polygons(ring)
+
+
+def _update_leaders(ctx: _Context, u: Unrolled, r: _Rows, time_idx: int) -> None:
+    """``_update_leading_agents`` at step ``time_idx`` for proposals ``r.rows`` (in place); rows sharing a path
     share one leader buffer, visited in proposal order."""
+    rows = r.rows
     if time_idx % ctx.config.leading_agent_update_rate != 0:
         u.lead[rows, time_idx] = u.lead[rows, time_idx - 1]
         return
     obs = ctx.observation
     m = obs.map_index(time_idx)
     cols = ctx.table.cols[m]
-    lateral = u.lateral_idx[rows]
     current = u.idm[rows, time_idx - 1, 0]
-    num = rows.size
+    num = r.arange.shape[0]
     has_ahead = np.zeros(num, dtype=bool)
     nearest_dist = np.zeros(num)
     nearest_col = np.full(num, -1, dtype=np.int64)
+    ahead = None
     if cols.size:
         # Objects in the row's corridor whose centroid projects ahead of it; the nearest by polygon distance.
         with np.errstate(invalid="ignore"):
-            ahead = ctx.table.progress[m][lateral] > current[:, None]  # NaN (other corridor) -> False
-    if cols.size and ahead.any():
-        states = np.zeros((num, STATE_SIZE))
-        states[:, :3] = u.poses[rows, time_idx - 1]
-        ego_polys = polygons_from_corners(ego_coords(states, ctx.vehicle))
-        distances = shapely.distance(ego_polys[:, None], obs.polygons[m][cols][None, :])
-        masked = np.where(ahead, distances, np.inf)
+            ahead = ctx.table.progress[m][r.lateral] > current[:, None]  # NaN (other corridor) -> False
+    if ahead is not None and ahead.any():
+        ego_polys = _ego_footprints(u.poses[rows, time_idx - 1], ctx.vehicle)
+        pair_row, pair_col = np.nonzero(ahead)  # distances only where an object is ahead (the rest are masked)
+        masked = np.full(ahead.shape, np.inf)
+        masked[pair_row, pair_col] = shapely.distance(ego_polys[pair_row], obs.polygons[m][cols[pair_col]])
         j = np.argmin(masked, axis=1)
         has_ahead = ahead.any(axis=1)
-        nearest_dist = masked[np.arange(num), j]
+        nearest_dist = masked[r.arange, j]
         nearest_col = cols[j]
         for k in np.flatnonzero(has_ahead & ((masked == nearest_dist[:, None]).sum(axis=1) > 1)):
-            nearest_col[k] = _navsim_first(ctx, int(lateral[k]), m, cols[masked[k] == nearest_dist[k]])
+            nearest_col[k] = _navsim_first(ctx, r.lateral_list[k], m, cols[masked[k] == nearest_dist[k]])
     is_object = has_ahead & (nearest_col < obs.agent_rows.shape[0])
-    col = np.where(is_object, nearest_col, 0)
-    velocity = np.zeros(num)
+    velocity_list = [0.0] * num
     if is_object.any():
+        col = np.where(is_object, nearest_col, 0)
         rel = normalize_angle(obs.headings[col] - u.poses[rows, time_idx - 1, 2])
-        velocity = np.where(obs.is_agent_class[col], np.cos(rel) * obs.speed_mps[col], 0.0)
+        velocity_list = np.where(obs.is_agent_class[col], np.cos(rel) * obs.speed_mps[col], 0.0).tolist()
     # One buffer per path and step, written proposal by proposal (fields not written carry over).
     half_length = ctx.vehicle.length_m / 2
-    lengths = [p.length_m for p in ctx.paths]
+    lengths = ctx.stack.length_m.tolist()
     reached = (current + nearest_dist).tolist()
     buffers = []
     previous_lateral = -1
     progress_b = velocity_b = rear_b = 0.0
-    for lat, ahead_k, object_k, reached_k, velocity_k in zip(lateral.tolist(), has_ahead.tolist(),
-                                                             is_object.tolist(), reached, velocity.tolist()):
+    for lat, ahead_k, object_k, reached_k, velocity_k in zip(r.lateral_list, has_ahead.tolist(),
+                                                             is_object.tolist(), reached, velocity_list):
         if lat != previous_lateral:
             progress_b = velocity_b = rear_b = 0.0
             previous_lateral = lat
@@ -180,17 +222,44 @@ def _update_leaders(ctx: _Context, u: Unrolled, rows: IntArray, time_idx: int) -
     u.lead[rows, time_idx] = buffers
 
 
-def _step(ctx: _Context, u: Unrolled, rows: IntArray, time_idx: int) -> None:
-    """Leader, IDM and pose update of proposals ``rows`` at ``time_idx`` (all paths at once)."""
-    _update_leaders(ctx, u, rows, time_idx)
-    lead = u.lead[rows, time_idx]
-    prev = u.idm[rows, time_idx - 1]
-    x, v = idm_step(
-        prev[:, 0], prev[:, 1], lead[:, LEAD_PROGRESS], lead[:, LEAD_VELOCITY], lead[:, LEAD_LENGTH_REAR],
-        u.targets_mps[u.longitudinal_idx[rows]], ctx.config.interval_s, ctx.config.idm,
-    )
-    u.idm[rows, time_idx, 0], u.idm[rows, time_idx, 1] = x, v
-    u.poses[rows, time_idx] = interpolate_many(ctx.stack, u.lateral_idx[rows], x, ctx.config.path_min_distance_m)
+def _idm_step(x: FloatArray, v: FloatArray, lead: FloatArray, target: FloatArray, interval_s: float,
+              idm: IDMConfig) -> tuple[FloatArray, FloatArray]:
+    """``eval.pdm.idm.idm_step`` with ``lead: [R, 3]`` leader arrays, same operations in the same order
+    (bit-identical), with fewer temporaries -> (progress [R] [m], speed [R] [m/s])."""
+    g, a_max, b_max = idm.min_gap_m, idm.accel_max_mps2, idm.decel_max_mps2
+    s_star = g + v * idm.headway_s + v * (v - lead[:, LEAD_VELOCITY]) / (2.0 * np.sqrt(np.multiply(a_max, b_max)))
+    s_alpha = np.maximum(lead[:, LEAD_PROGRESS] - x - lead[:, LEAD_LENGTH_REAR], g)
+    free = (v / target) ** idm.acceleration_exponent
+    accel = np.multiply(a_max, 1.0 - free - (s_star / s_alpha) ** 2)
+    accel = np.minimum(np.maximum(accel, -b_max), a_max)  # np.clip's result (NaN passes through both)
+    return x + interval_s * v, v + interval_s * accel
+
+
+def _interpolate_rows(r: _Rows, distances_m: FloatArray, min_distance_m: float) -> FloatArray:
+    """``interpolate_poses`` of each row's path at ``distances_m: [R]`` -> [R, 3] (same arithmetic: the insertion
+    index is the count of vertices with smaller progress; the rows' path arrays are gathered once per unrolling)."""
+    clipped = np.minimum(np.maximum(distances_m, min_distance_m), r.length_m)
+    x = r.progress_m
+    hi = np.minimum(np.maximum((x < clipped[:, None]).sum(axis=1), 1), r.last)
+    lo = hi - 1
+    x_lo = x[r.arange, lo]
+    y_lo = r.unwrapped[r.arange, lo]
+    slope = (r.unwrapped[r.arange, hi] - y_lo) / (x[r.arange, hi] - x_lo)[:, None]
+    out = slope * (clipped - x_lo)[:, None] + y_lo
+    out[..., 2] = normalize_angle(out[..., 2])
+    out[np.isnan(out)] = 0.0
+    return out
+
+
+def _step(ctx: _Context, u: Unrolled, r: _Rows, time_idx: int) -> None:
+    """Leader, IDM and pose update of proposals ``r.rows`` at ``time_idx`` (all paths at once)."""
+    _update_leaders(ctx, u, r, time_idx)
+    prev = u.idm[r.rows, time_idx - 1]
+    x, v = _idm_step(prev[:, 0], prev[:, 1], u.lead[r.rows, time_idx], r.targets_mps, ctx.config.interval_s,
+                     ctx.config.idm)
+    u.idm[r.rows, time_idx, 0] = x
+    u.idm[r.rows, time_idx, 1] = v
+    u.poses[r.rows, time_idx] = _interpolate_rows(r, x, ctx.config.path_min_distance_m)
 
 
 def generate_proposals(
@@ -222,7 +291,7 @@ def generate_proposals(
         corridors.append(driving_corridor(path, progress0, max_target, vehicle, config))
     table = corridor_table(tuple(paths), tuple(corridors), observation, config.strtree_node_capacity)
     ctx = _Context(tuple(paths), tuple(corridors), table, stack_paths(tuple(paths)), observation, vehicle, config)
-    rows = np.arange(num_p)
+    rows = _rows(ctx, u, 0, num_p)
     for time_idx in range(1, config.proposal_num_poses + 1):
         _step(ctx, u, rows, time_idx)
     return u, ctx
@@ -230,6 +299,6 @@ def generate_proposals(
 
 def extend_chosen(u: Unrolled, ctx: _Context, chosen: int) -> None:
     """``PDMGenerator.generate_trajectory``: unroll proposal ``chosen`` alone to the trajectory horizon (in place)."""
-    rows = np.array([chosen], dtype=np.int64)
+    rows = _rows(ctx, u, chosen, chosen + 1)
     for time_idx in range(ctx.config.proposal_num_poses + 1, ctx.config.trajectory_num_poses + 1):
         _step(ctx, u, rows, time_idx)
