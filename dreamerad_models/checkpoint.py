@@ -17,11 +17,13 @@ def optimiser_step(optimiser: torch.optim.Optimizer, loss: torch.Tensor) -> floa
 
 
 def save_checkpoint(path: str | Path, model: torch.nn.Module, model_config: dict[str, Any],
-                    train_config: dict[str, Any]) -> Path:
-    """Write weights beside both configs (parent folders created); returns the path."""
+                    train_config: dict[str, Any], extra: dict[str, Any] | None = None) -> Path:
+    """Write weights beside both configs and any ``extra`` entries (e.g. EMA weights; parent folders created);
+    returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"model": model.state_dict(), "model_config": model_config, "train_config": train_config}, path)
+    state = {"model": model.state_dict(), "model_config": model_config, "train_config": train_config}
+    torch.save({**state, **(extra or {})}, path)
     return path
 
 

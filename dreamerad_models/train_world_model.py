@@ -209,8 +209,9 @@ def train_world_model(
             stages.append(stage_at(step, train))
             if teacher is not None and train.ema_decay is not None:
                 ema_update(teacher, model, train.ema_decay)
-        # 4. Checkpoint with both configs (rank 0 only).
-        path = save_checkpoint(out, model, config_to_dict(config), asdict(train)) if ctx.is_main else None
+        # 4. Checkpoint with both configs and the EMA weights when there are any (rank 0 only).
+        extra = None if teacher is None else {"ema_model": teacher.state_dict()}
+        path = save_checkpoint(out, model, config_to_dict(config), asdict(train), extra) if ctx.is_main else None
         barrier(ctx)
     finally:
         if context is None:
@@ -218,9 +219,12 @@ def train_world_model(
     return WorldModelRun(checkpoint=path, losses=tuple(losses), stages=tuple(stages), model=model.eval())
 
 
-def load_world_model(path: str | Path) -> tuple[WorldModel, dict[str, Any]]:
-    """Checkpoint -> (model in eval mode, its train config dict)."""
+def load_world_model(path: str | Path, ema: bool = False) -> tuple[WorldModel, dict[str, Any]]:
+    """Checkpoint -> (model in eval mode, its train config dict); ``ema`` loads the EMA weights of a run trained
+    with ``ema_decay`` (ValueError naming the checkpoint when it has none)."""
     state = load_checkpoint(path)
+    if ema and "ema_model" not in state:
+        raise ValueError(f"{path}: no EMA weights (the run was trained without --ema-decay)")
     model = WorldModel(config_from_dict(state["model_config"]))
-    model.load_state_dict(state["model"])
+    model.load_state_dict(state["ema_model"] if ema else state["model"])
     return model.eval(), state["train_config"]

@@ -13,6 +13,7 @@ from dreamerad_models.shortcut import sample_step_and_time, shortcut_targets
 from dreamerad_models.train_world_model import (
     WorldModelTrainConfig,
     bootstrap_fraction_at,
+    load_world_model,
     stage_at,
     train_world_model,
 )
@@ -104,3 +105,15 @@ def test_cli_names_the_bad_flag(latent_dir, tmp_path):
     done = runner.invoke(train_command, args + ["--k-max", "16", "--bootstrap-fraction", "0.125", "--ema-decay", "0.9"])
     assert done.exit_code == 0 and "1 flow matching + 1 shortcut forcing" in done.output, done.output
     assert torch.load(tmp_path / "w.pt", weights_only=True)["model_config"]["max_steps"] == 16
+
+
+def test_ema_weights_are_saved_beside_the_trained_ones_and_load_on_request(latent_dir, tmp_path):
+    config = WorldModelTrainConfig(flow_steps=2, shortcut_steps=2, ema_decay=0.5)
+    run = train_world_model(latent_dir, tmp_path / "ema.pt", "tiny", config)
+    trained, _ = load_world_model(run.checkpoint)
+    averaged, _ = load_world_model(run.checkpoint, ema=True)
+    # The EMA lags the trained weights after four updates at decay 0.5, so some parameter must differ.
+    assert any(not torch.equal(a, b) for a, b in zip(trained.parameters(), averaged.parameters()))
+    plain = train_world_model(latent_dir, tmp_path / "plain.pt", "tiny", WorldModelTrainConfig(flow_steps=1, shortcut_steps=1))
+    with pytest.raises(ValueError, match="no EMA weights"):
+        load_world_model(plain.checkpoint, ema=True)
