@@ -27,7 +27,7 @@ from eval.pdm.closed.path import (
 )
 from eval.pdm.frames import normalize_angle
 from eval.pdm.geometry import ObjectArray
-from eval.pdm.idm import IDMConfig
+from eval.pdm.idm import idm_step
 from eval.pdm.inputs import FloatArray, IntArray, VehicleParameters
 
 #: Leader array columns (NavSim ``LeadingAgentIndex``): progress [m], velocity [m/s], rear length [m].
@@ -222,19 +222,6 @@ def _update_leaders(ctx: _Context, u: Unrolled, r: _Rows, time_idx: int) -> None
     u.lead[rows, time_idx] = buffers
 
 
-def _idm_step(x: FloatArray, v: FloatArray, lead: FloatArray, target: FloatArray, interval_s: float,
-              idm: IDMConfig) -> tuple[FloatArray, FloatArray]:
-    """``eval.pdm.idm.idm_step`` with ``lead: [R, 3]`` leader arrays, same operations in the same order
-    (bit-identical), with fewer temporaries -> (progress [R] [m], speed [R] [m/s])."""
-    g, a_max, b_max = idm.min_gap_m, idm.accel_max_mps2, idm.decel_max_mps2
-    s_star = g + v * idm.headway_s + v * (v - lead[:, LEAD_VELOCITY]) / (2.0 * np.sqrt(np.multiply(a_max, b_max)))
-    s_alpha = np.maximum(lead[:, LEAD_PROGRESS] - x - lead[:, LEAD_LENGTH_REAR], g)
-    free = (v / target) ** idm.acceleration_exponent
-    accel = np.multiply(a_max, 1.0 - free - (s_star / s_alpha) ** 2)
-    accel = np.minimum(np.maximum(accel, -b_max), a_max)  # np.clip's result (NaN passes through both)
-    return x + interval_s * v, v + interval_s * accel
-
-
 def _interpolate_rows(r: _Rows, distances_m: FloatArray, min_distance_m: float) -> FloatArray:
     """``interpolate_poses`` of each row's path at ``distances_m: [R]`` -> [R, 3] (same arithmetic: the insertion
     index is the count of vertices with smaller progress; the rows' path arrays are gathered once per unrolling)."""
@@ -255,8 +242,9 @@ def _step(ctx: _Context, u: Unrolled, r: _Rows, time_idx: int) -> None:
     """Leader, IDM and pose update of proposals ``r.rows`` at ``time_idx`` (all paths at once)."""
     _update_leaders(ctx, u, r, time_idx)
     prev = u.idm[r.rows, time_idx - 1]
-    x, v = _idm_step(prev[:, 0], prev[:, 1], u.lead[r.rows, time_idx], r.targets_mps, ctx.config.interval_s,
-                     ctx.config.idm)
+    lead = u.lead[r.rows, time_idx]
+    x, v = idm_step(prev[:, 0], prev[:, 1], lead[:, LEAD_PROGRESS], lead[:, LEAD_VELOCITY], lead[:, LEAD_LENGTH_REAR],
+                    r.targets_mps, ctx.config.interval_s, ctx.config.idm)
     u.idm[r.rows, time_idx, 0] = x
     u.idm[r.rows, time_idx, 1] = v
     u.poses[r.rows, time_idx] = _interpolate_rows(r, x, ctx.config.path_min_distance_m)
