@@ -21,6 +21,7 @@ from dreamerad_data.shards import read_manifest
 from dreamerad_data.vocab import load_vocabulary
 from dreamerad_models.checkpoint import load_checkpoint, optimiser_step, save_checkpoint
 from dreamerad_models.grpo import bc_loss
+from dreamerad_models.imagination import actions_to_poses
 from dreamerad_models.policy import PRESETS, Policy, config_from_dict, config_to_dict
 
 #: Ego-state actions: frames -3..-1 (indices 0..2 of a clip).
@@ -73,19 +74,9 @@ class PolicyRun:
 
 def compose_actions(actions: np.ndarray) -> np.ndarray:
     """Per-frame actions ``[..., T, 3]`` (motion to the next frame in that frame's ego coordinates) from the
-    planning frame on -> poses ``[..., T, 3]`` in the planning frame's ego coordinates (heading accumulated)."""
-    actions = np.asarray(actions, dtype=np.float64)
-    poses = np.zeros_like(actions)
-    x = np.zeros(actions.shape[:-2])
-    y = np.zeros_like(x)
-    heading = np.zeros_like(x)
-    for t in range(actions.shape[-2]):
-        dx, dy, dtheta = actions[..., t, 0], actions[..., t, 1], actions[..., t, 2]
-        x = x + np.cos(heading) * dx - np.sin(heading) * dy
-        y = y + np.sin(heading) * dx + np.cos(heading) * dy
-        heading = heading + dtheta
-        poses[..., t, 0], poses[..., t, 1], poses[..., t, 2] = x, y, heading
-    return poses
+    planning frame on -> poses ``[..., T, 3]`` float64 in the planning frame's ego coordinates (heading accumulated;
+    ``imagination.actions_to_poses`` on numpy)."""
+    return actions_to_poses(torch.from_numpy(np.asarray(actions, dtype=np.float64))).numpy()
 
 
 def latent_vocabulary(latents_dir: str | Path) -> dict[str, Any] | None:
