@@ -6,7 +6,8 @@ Data (built once): train / val / test scene splits, a k-means vocabulary of a po
 the paper's filter (K candidates per scene), the BEV autoencoder, latent shards (train and val with a clip per
 candidate, test human clips only). Per seed: SF-WM, AD-RM on 100 / 40 / 20 % of the train scenes, the SFT policy,
 then GRPO runs — vocabulary sampling + dense AD-RM reward (the paper's setting), Gaussian perturbation instead of
-vocabulary sampling, the 4 s reward only, AD-RM trained on 40 % and 20 %, oracle rewards from the true labels.
+vocabulary sampling, the 4 s reward only, AD-RM trained on 40 % and 20 %, oracle rewards from the true labels,
+and a KL weight of 1 instead of 0.04 (a trust-region check).
 Every policy writes a submission for the test split, scored by eval.leaderboard (eval.pdm, human filter on).
 Prints per seed and as mean +- sample std over seeds: EPDMS and NC, DAC, TTC (%) per policy, AD-RM AUC at 4 s
 per dimension (val split), and wall times. ``--quick`` is a one-minute smoke configuration (one seed).
@@ -60,7 +61,7 @@ class BenchConfig:
     test_scenes: int = 120
     vocab_size: int = 256
     candidates: int = 12
-    autoencoder_steps: int = 150
+    autoencoder_steps: int = 1000
     world_model_flow_steps: int = 150
     world_model_shortcut_steps: int = 50
     reward_steps: int = 300
@@ -123,7 +124,7 @@ def build_data(root: Path, cfg: BenchConfig, workers: int, times: dict[str, floa
     timed(times, "labels", start)
     start = time.perf_counter()
     train_autoencoder(root / "train_scenes", root / "ae.pt", "tiny",
-                      AutoencoderTrainConfig(steps=cfg.autoencoder_steps, batch_size=32, threads=1))
+                      AutoencoderTrainConfig(steps=cfg.autoencoder_steps, threads=1))
     timed(times, "autoencoder", start)
     start = time.perf_counter()
     for split in ("train", "val"):
@@ -151,6 +152,7 @@ def grpo_runs(cfg: GrpoConfig) -> dict[str, tuple[float | None, GrpoConfig]]:
         "GRPO AD-RM 40 %": (0.4, cfg),
         "GRPO AD-RM 20 %": (0.2, cfg),
         "GRPO oracle": (None, cfg),
+        "GRPO KL 1": (1.0, dataclasses.replace(cfg, loss=dataclasses.replace(cfg.loss, kl_weight=1.0))),
     }
 
 

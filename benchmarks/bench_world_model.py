@@ -26,7 +26,7 @@ from dreamerad_data.commands.scenes import synth
 from dreamerad_data.latents.frames import frame_actions, frame_poses, frame_rasters
 from dreamerad_data.render.raster import BEV_CHANNELS
 from dreamerad_data.scene_shards import read_scenes
-from dreamerad_models.autoencoder import Autoencoder
+from dreamerad_models.autoencoder import CHANNEL_POSITIVE_WEIGHTS, Autoencoder
 from dreamerad_models.imagine import channel_iou, imagine_rasters, save_strip
 from dreamerad_models.train_autoencoder import (
     AutoencoderTrainConfig,
@@ -55,11 +55,11 @@ class BenchConfig:
 
     train_scenes: int = 96
     test_scenes: int = 16
-    ae_steps: int = 400
+    ae_steps: int = 1000
     ae_batch: int = 16
     ae_learning_rate: float = 2e-3
     ae_m_per_px: float = 0.5
-    ae_positive_weight: float = 5.0
+    ae_positive_weight: tuple[float, ...] = CHANNEL_POSITIVE_WEIGHTS
     flow_steps: int = 150
     shortcut_steps: int = 250
     wm_batch: int = 16

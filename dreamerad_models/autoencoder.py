@@ -7,7 +7,7 @@ row-major order, so a latent shard written from it has the same ``[L, C]`` layou
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import torch
 import torch.nn as nn
@@ -82,16 +82,29 @@ class Autoencoder(nn.Module):
         return self.decode(self.encode(raster))
 
 
-def reconstruction_loss(logits: torch.Tensor, raster: torch.Tensor, positive_weight: float = 1.0) -> torch.Tensor:
+#: Default weight of an occupied pixel per BEV channel (drivable, lanes, route, red lights, agents, ego): sparse
+#: channels weigh more so that a small latent grid keeps agents and red lights (docs/world_model.md, the study).
+CHANNEL_POSITIVE_WEIGHTS: tuple[float, ...] = (1.0, 2.0, 5.0, 20.0, 20.0, 5.0)
+
+
+def reconstruction_loss(
+    logits: torch.Tensor, raster: torch.Tensor, positive_weight: float | Sequence[float] = 1.0
+) -> torch.Tensor:
     """Scalar binary cross-entropy of logits ``[B, 6, H, W]`` against the raster's occupancy; occupied pixels
-    weigh ``positive_weight`` (> 1 keeps small, sparse objects such as agents from vanishing)."""
-    weight = torch.tensor(positive_weight, dtype=logits.dtype, device=logits.device)
+    weigh ``positive_weight``, one value for every channel or one per channel (> 1 keeps small, sparse objects
+    such as agents from vanishing)."""
+    channels = logits.shape[1]
+    weights = [float(positive_weight)] * channels if isinstance(positive_weight, (int, float)) else list(positive_weight)
+    if len(weights) != channels:
+        raise ValueError(f"positive_weight: {len(weights)} values for {channels} raster channels")
+    weight = torch.tensor(weights, dtype=logits.dtype, device=logits.device).view(channels, 1, 1)
     return F.binary_cross_entropy_with_logits(logits, Autoencoder.normalise(raster), pos_weight=weight)
 
 
 def tiny() -> AutoencoderConfig:
-    """64 px raster -> L = 16 tokens (4 x 4) of C = 8: matches the ``tiny`` world model."""
-    return AutoencoderConfig()
+    """64 px raster -> L = 64 tokens (8 x 8) of C = 8: matches the ``tiny`` world model (a 4 x 4 grid cannot hold
+    agents, docs/world_model.md)."""
+    return AutoencoderConfig(widths=(16, 32, 32))
 
 
 def base() -> AutoencoderConfig:

@@ -34,7 +34,7 @@ class PolicyConfig:
     """Policy sizes: latent ``[L, C]`` per frame, ``P`` history frames, ``T`` output poses, width ``D``, heads,
     layers; ``pose_scale`` (x [m], y [m], heading [rad]) scales the ego input and the residual output."""
 
-    latent_tokens: int = 16  # L
+    latent_tokens: int = 64  # L
     latent_channels: int = 8  # C
     history_frames: int = 4  # P (-1.5 s .. 0 s)
     ego_frames: int = 3  # actions of frames -3..-1
@@ -127,7 +127,7 @@ class Policy(nn.Module):
 
 
 def tiny() -> PolicyConfig:
-    """CPU-sized policy for the world model's tiny latents: L = 16, C = 8, D = 64, 2 blocks."""
+    """CPU-sized policy for the world model's tiny latents: L = 64, C = 8, D = 64, 2 blocks."""
     return PolicyConfig()
 
 

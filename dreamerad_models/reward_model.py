@@ -36,7 +36,7 @@ class RewardModelConfig:
     """AD-RM sizes: latent ``[L, C]`` per frame (must match the world model), width ``D``, ``l`` compressed tokens
     per frame, reward-query blocks; positions are divided by ``position_scale_m`` before MLP_traj."""
 
-    latent_tokens: int = 16  # L
+    latent_tokens: int = 64  # L
     latent_channels: int = 8  # C
     history_frames: int = 4  # frames -3 .. 0
     reward_steps: int = REWARD_STEPS  # T (0.5 s .. 4 s)
@@ -168,7 +168,7 @@ class RewardModel(nn.Module):
 
 
 def tiny() -> RewardModelConfig:
-    """CPU-sized AD-RM for the ``tiny`` world model's latents: L = 16, C = 8, D = 32, l = 8, 2 blocks."""
+    """CPU-sized AD-RM for the ``tiny`` world model's latents: L = 64, C = 8, D = 32, l = 8, 2 blocks."""
     return RewardModelConfig()
 
 

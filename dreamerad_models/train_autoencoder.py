@@ -33,20 +33,20 @@ from dreamerad_data.latents.frames import (
 from dreamerad_data.render.raster import RasterConfig
 from dreamerad_data.scene_shards import read_scenes
 from dreamerad_data.vocab import check_vocabulary, load_vocabulary
-from dreamerad_models.autoencoder import PRESETS, Autoencoder, config_from_dict, config_to_dict, reconstruction_loss
+from dreamerad_models.autoencoder import CHANNEL_POSITIVE_WEIGHTS, PRESETS, Autoencoder, config_from_dict, config_to_dict, reconstruction_loss
 from eval.pdm.inputs import FloatArray, IntArray
 
 
 @dataclass(frozen=True)
 class AutoencoderTrainConfig:
     """Optimiser and data settings; ``m_per_px`` sets the raster's ground resolution; occupied pixels weigh
-    ``positive_weight`` in the loss (1: plain binary cross-entropy)."""
+    ``positive_weight`` in the loss, per channel (all 1: plain binary cross-entropy)."""
 
-    steps: int = 200
-    batch_size: int = 32
-    learning_rate: float = 1e-3
+    steps: int = 1000
+    batch_size: int = 16
+    learning_rate: float = 2e-3
     m_per_px: float = 1.0
-    positive_weight: float = 1.0
+    positive_weight: tuple[float, ...] = CHANNEL_POSITIVE_WEIGHTS
     seed: int = 0
     threads: int = 2
 

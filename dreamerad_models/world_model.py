@@ -31,7 +31,7 @@ from dreamerad_models.shortcut import integrate, step_counts
 class WorldModelConfig:
     """SF-WM sizes: latent ``[L, C]`` per frame, ``P`` history frames, width ``D``, layer and head counts."""
 
-    latent_tokens: int = 16  # L
+    latent_tokens: int = 64  # L
     latent_channels: int = 8  # C
     history_frames: int = 4  # P (-1.5 s .. 0 s at 2 Hz)
     action_dim: int = 3  # dx, dy, dtheta
@@ -283,7 +283,7 @@ def _fixed_step_input(
 
 
 def tiny() -> WorldModelConfig:
-    """CPU-sized model for tests: L = 16, C = 8, D = 64, 2 + 2 layers."""
+    """CPU-sized model for tests: L = 64, C = 8, D = 64, 2 + 2 layers."""
     return WorldModelConfig()
 
 

@@ -8,7 +8,7 @@ import pytest
 from dreamerad_data.latents import FRAMES, LatentFrame, latent_writer
 
 #: Latent shape of the ``tiny`` presets.
-TINY_L, TINY_C = 16, 8
+TINY_L, TINY_C = 64, 8
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,7 @@ from dreamerad_models.distributed import DistributedContext, rank_slice
 from dreamerad_models.train_world_model import WorldModelTrainConfig, train_world_model
 from dreamerad_models.world_model import WorldModel, tiny
 
-L, C = 16, 8
+L, C = 64, 8
 REPO = Path(__file__).resolve().parents[2]
 
 _RANK_SCRIPT = textwrap.dedent(

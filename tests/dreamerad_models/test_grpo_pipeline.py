@@ -31,7 +31,7 @@ from dreamerad_models.train_reward_model import RewardTrainConfig, train_reward_
 from dreamerad_models.train_world_model import WorldModelTrainConfig, train_world_model
 from dreamerad_models.world_model import WorldModel, config_to_dict, tiny
 
-L, C = 16, 8  # the tiny presets' latent shape
+L, C = 64, 8  # the tiny presets' latent shape
 VOCAB_SIZE = 8
 #: Four groups of four in the tests (K = 8 candidates per scene).
 SMALL_GROUP = SamplingConfig(g1=2, g2=2)
@@ -172,7 +172,7 @@ def test_world_model_of_another_preset_or_latent_shape_is_refused(shards, tmp_pa
                    root / "wm.pt", root / "rm.pt", "base", GrpoConfig(iterations=1, sampling=SMALL_GROUP))
     narrow = WorldModel(tiny().__class__(latent_tokens=4))
     save_checkpoint(tmp_path / "wm4.pt", narrow, config_to_dict(narrow.config), {})
-    with pytest.raises(ValueError, match=r"latents \[L, C\] = \[4, 8\], the latent shards hold \[16, 8\]"):
+    with pytest.raises(ValueError, match=r"latents \[L, C\] = \[4, 8\], the latent shards hold \[64, 8\]"):
         train_grpo(root / "labels", root / "latents", root / "vocab.npy", root / "sft.pt", tmp_path / "x.pt",
                    tmp_path / "wm4.pt", root / "rm.pt", "tiny", GrpoConfig(iterations=1, sampling=SMALL_GROUP))
 

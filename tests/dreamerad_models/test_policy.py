@@ -53,8 +53,8 @@ def test_policy_output_depends_on_the_latents_once_trained_a_step():
 def test_wrong_input_shapes_name_the_argument():
     policy = Policy(PRESETS["tiny"]())
     history, ego = _inputs()
-    with pytest.raises(ValueError, match=r"history: expected \[B, 4, 16, 8\], got \[2, 4, 16, 9\]"):
-        policy(torch.zeros(2, 4, 16, 9), ego)
+    with pytest.raises(ValueError, match=r"history: expected \[B, 4, 64, 8\], got \[2, 4, 64, 9\]"):
+        policy(torch.zeros(2, 4, 64, 9), ego)
     with pytest.raises(ValueError, match=r"ego: expected \[2, 3, 3\]"):
         policy(history, torch.zeros(2, 4, 3))
 

@@ -44,7 +44,7 @@ from dreamerad_models import world_model
 from dreamerad_models.world_model import WorldModel, WorldModelConfig, config_to_dict
 
 torch.set_num_threads(1)
-L, C = 16, 8  # the tiny presets' latents
+L, C = 64, 8  # the tiny presets' latents
 V = 4  # vocabulary entries
 SKIPPED_INDEX = 3  # not written as a clip: latent shards may hold a subset of the label candidates
 TRAIN_SCENES, EVAL_SCENES = 16, 6
@@ -133,12 +133,12 @@ def test_rollout_cache_keeps_history_and_actions_and_equals_imagination_in_memor
 
 def test_training_lowers_the_loss_and_the_checkpoint_carries_configs(world, tmp_path):
     root, vocabulary = world
-    config = RewardTrainConfig(steps=40, batch_size=16, learning_rate=3e-3, seed=1, threads=1)
+    config = RewardTrainConfig(steps=60, batch_size=16, learning_rate=3e-3, seed=1, threads=1)
     run = train_reward_model(root / "labels", root / "latents", root / "wm.pt", tmp_path / "rm.pt", "tiny", config)
     assert run.clips == TRAIN_SCENES * (V - 1) and run.vocabulary_hash == vocabulary_hash(vocabulary)
     assert np.mean(run.losses[-10:]) < 0.85 * np.mean(run.losses[:10])
     model, record = load_reward_model(run.checkpoint)
-    assert model.config.latent_tokens == L and record["preset"] == "tiny" and record["steps"] == 40
+    assert model.config.latent_tokens == L and record["preset"] == "tiny" and record["steps"] == 60
     assert record["vocabulary"] == {"hash": vocabulary_hash(vocabulary), "size": V}
     assert record["world_model"]["preset"] == "tiny" and len(record["world_model"]["sha256"]) == 16
 
@@ -234,7 +234,7 @@ def test_latents_without_candidates_are_refused(world, tmp_path):
 def test_world_model_of_another_latent_shape_or_preset_is_refused(world, tmp_path):
     root, _ = world
     _save_world_model(tmp_path / "small.pt", 0, WorldModelConfig(latent_tokens=4, latent_channels=3))
-    with pytest.raises(ValueError, match=r"--world-model .*latents \[L, C\] = \[4, 3\], the latent shards hold \[16, 8\]"):
+    with pytest.raises(ValueError, match=r"--world-model .*latents \[L, C\] = \[4, 3\], the latent shards hold \[64, 8\]"):
         train_reward_model(root / "labels", root / "latents", tmp_path / "small.pt", tmp_path / "rm.pt", "tiny", FAST)
     with pytest.raises(ValueError, match=r"is the 'tiny' world model, --preset is 'base'"):
         train_reward_model(root / "labels", root / "latents", root / "wm.pt", tmp_path / "rm.pt", "base", FAST)

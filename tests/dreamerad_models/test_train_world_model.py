@@ -30,7 +30,7 @@ def _mean(values) -> float:
 
 def test_latents_from_scenes_have_the_tiny_shape(latent_dir):
     clips = list(read_latent_clips(latent_dir))
-    assert len(clips) == 4 and clips[0].latents.shape == (12, 16, 8)
+    assert len(clips) == 4 and clips[0].latents.shape == (12, 64, 8)
 
 
 def test_a_few_steps_lower_the_loss_and_the_checkpoint_carries_configs(latent_dir, tmp_path):
@@ -38,14 +38,14 @@ def test_a_few_steps_lower_the_loss_and_the_checkpoint_carries_configs(latent_di
     run = train_world_model(latent_dir, tmp_path / "wm.pt", "tiny", config)
     assert _mean(run.losses[-5:]) < 0.8 * _mean(run.losses[:5])
     state = torch.load(run.checkpoint, weights_only=True)
-    assert state["model_config"]["latent_tokens"] == 16 and state["train_config"]["seed"] == 3
+    assert state["model_config"]["latent_tokens"] == 64 and state["train_config"]["seed"] == 3
     model, train_config = load_world_model(run.checkpoint)
     assert (train_config["flow_steps"], train_config["shortcut_steps"]) == (10, 20)
     assert run.stages == ("flow",) * 10 + ("shortcut",) * 20
     clip = next(read_latent_clips(latent_dir))
     history = torch.from_numpy(clip.latents[None, :4].astype("float32"))
     actions = torch.from_numpy(clip.actions[None, :11])
-    assert model.rollout(history, actions, steps=1).shape == (1, 8, 16, 8)
+    assert model.rollout(history, actions, steps=1).shape == (1, 8, 64, 8)
 
 
 def test_training_is_seeded(latent_dir, tmp_path):

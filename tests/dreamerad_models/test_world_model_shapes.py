@@ -39,13 +39,13 @@ def test_rollout_rejects_step_counts_off_the_grid(steps):
     cfg = world_model.tiny()
     model = WorldModel(cfg)
     with pytest.raises(ValueError, match="steps must be one of"):
-        model.rollout(torch.zeros(1, 4, 16, 8), torch.zeros(1, 11, 3), steps=steps)
+        model.rollout(torch.zeros(1, 4, 64, 8), torch.zeros(1, 11, 3), steps=steps)
 
 
 def test_condition_depends_on_the_latest_latent_and_action():
     torch.manual_seed(0)
     model = WorldModel(world_model.tiny())
-    z, a = torch.randn(1, 4, 16, 8), torch.randn(1, 4, 3)
+    z, a = torch.randn(1, 4, 64, 8), torch.randn(1, 4, 3)
     z2, a2 = z.clone(), a.clone()
     z2[:, 3] += 1.0
     a2[:, 3] += 1.0
@@ -87,7 +87,7 @@ def test_rollout_step_input_replaces_the_step_size_the_network_is_told():
     with torch.no_grad():
         for p in model.parameters():
             p.add_(0.05 * torch.randn_like(p))  # leave the zero init so that d reaches the output
-    history, actions = torch.randn(1, 4, 16, 8), torch.randn(1, 11, 3)
+    history, actions = torch.randn(1, 4, 64, 8), torch.randn(1, 11, 3)
 
     def run(steps, step_input=None):
         return model.rollout(history, actions, steps, torch.Generator().manual_seed(1), step_input=step_input)
