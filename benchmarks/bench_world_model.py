@@ -67,7 +67,7 @@ class BenchConfig:
     k_max: int = 16
     eval_steps: tuple[int, ...] = (1, 2, 4, 16)
     latency_steps: tuple[int, ...] = (1, 4, 16)
-    latency_repeats: int = 7
+    latency_repeats: int = 15
 
 
 QUICK = BenchConfig(train_scenes=8, test_scenes=2, ae_steps=5, flow_steps=3, shortcut_steps=3, latency_repeats=2)
@@ -115,18 +115,22 @@ def reconstruction_quality(ae: Autoencoder, rasters: np.ndarray) -> np.ndarray:
 
 
 @torch.no_grad()
-def latency_ms_per_frame(model: WorldModel, ae: Autoencoder, rasters: np.ndarray, actions: np.ndarray, steps: int,
-                         repeats: int) -> float:
-    """Median wall time [ms] per imagined frame of a one-clip, 8-frame rollout (latents in, latents out)."""
+def latency_ms_per_frame(model: WorldModel, ae: Autoencoder, rasters: np.ndarray, actions: np.ndarray,
+                         steps: tuple[int, ...], repeats: int) -> dict[int, float]:
+    """Wall time [ms] per imagined frame of a one-clip, 8-frame rollout (latents in, latents out) at every step
+    count: the step counts take turns ``repeats`` times and each keeps its fastest run, so a busy machine slows
+    every count alike and the minimum discards the runs it interrupted (as ``timeit`` does)."""
     history = ae.encode(torch.from_numpy(rasters[0, :4]))[None]
     acts = torch.from_numpy(actions[:1, :-1].astype(np.float32))
-    model.rollout(history, acts, steps=steps)  # warm-up
-    times = []
+    best = {s: float("inf") for s in steps}
+    for s in steps:
+        model.rollout(history, acts, steps=s)  # warm-up
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        model.rollout(history, acts, steps=steps)
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times)) / model.config.rollout_frames
+        for s in steps:
+            t0 = time.perf_counter()
+            model.rollout(history, acts, steps=s)
+            best[s] = min(best[s], time.perf_counter() - t0)
+    return {s: 1e3 * t / model.config.rollout_frames for s, t in best.items()}
 
 
 def ratio(numerator: float, denominator: float) -> float:
@@ -182,8 +186,7 @@ def main() -> None:
                 rows[seed][f"SF-WM {steps}"], strips[f"SF-WM {steps}-step"] = evaluate(ae, sf, rasters, actions, steps, None)
             for steps in (1, cfg.k_max):
                 rows[seed][f"FM {steps}"], strips[f"FM {steps}-step"] = evaluate(ae, fm, rasters, actions, steps, d_min)
-            latency[seed] = {s: latency_ms_per_frame(sf, ae, rasters, actions, s, cfg.latency_repeats)
-                             for s in cfg.latency_steps}
+            latency[seed] = latency_ms_per_frame(sf, ae, rasters, actions, cfg.latency_steps, cfg.latency_repeats)
             if seed == args.seeds[0]:
                 save_strip(rasters[0, 4:] > 0, strips["SF-WM 1-step"][0], args.strip,
                            f"held-out scene, seed {seed}: ground truth, SF-WM 1-step, SF-WM {cfg.k_max}-step, FM 1-step",
