@@ -50,3 +50,5 @@ def reward_model_command(
     if eval_labels is not None and eval_latents is not None:
         evaluation = evaluate_reward_model(run.checkpoint, eval_labels, eval_latents, world_model)
         click.echo(format_table(evaluation.metrics))
+        click.echo(f"within-scene ranking of the fused reward r_final (Spearman, mean over {evaluation.ranked_scenes} "
+                   f"scenes): {evaluation.ranking:.3f}")

@@ -29,6 +29,8 @@ REWARD_DIMS: tuple[str, ...] = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "h
 SAFE_DIMS: tuple[str, ...] = ("nc", "dac", "ddc", "tlc")
 #: NavSim's weighted-average (task) terms.
 TASK_DIMS: tuple[str, ...] = ("ep", "ttc", "lk", "hc")
+#: Label probabilities are clamped to [eps, 1 - eps] before the logit, so an oracle failure is a finite -9.2.
+ORACLE_EPS = 1e-4
 #: Reward steps (0.5 .. 4 s).
 STEPS = 8
 

@@ -78,6 +78,25 @@ def expected_calibration_error(probabilities: npt.ArrayLike, targets: npt.ArrayL
     return float(total)
 
 
+def within_group_spearman(scores: npt.ArrayLike, targets: npt.ArrayLike, groups: npt.ArrayLike) -> tuple[float, int]:
+    """Mean Spearman rank correlation of ``scores [N]`` with ``targets [N]`` inside each group of ``groups [N]``
+    (one scene's candidates: GRPO's advantages only compare candidates of one scene). Groups with fewer than three
+    members or constant targets are left out; constant scores in a group count as 0 (no ranking). Returns (mean,
+    groups used); (NaN, 0) when no group qualifies."""
+    from scipy.stats import spearmanr
+
+    x, y, g = (np.asarray(a) for a in (scores, targets, groups))
+    if not x.shape == y.shape == g.shape or x.ndim != 1:
+        raise ValueError(f"within-group ranking needs equal [N] arrays, got {x.shape}, {y.shape}, {g.shape}")
+    rhos = []
+    for group in np.unique(g):
+        member = g == group
+        if member.sum() < 3 or np.ptp(y[member]) == 0:
+            continue
+        rhos.append(0.0 if np.ptp(x[member]) == 0 else float(spearmanr(x[member], y[member]).statistic))
+    return (float(np.mean(rhos)), len(rhos)) if rhos else (float("nan"), 0)
+
+
 def reward_metrics(
     probabilities: npt.ArrayLike, labels: npt.ArrayLike, config: RewardMetricsConfig = RewardMetricsConfig()
 ) -> RewardMetrics:

@@ -31,6 +31,7 @@ from dreamerad_data.latents.candidates import vocabulary_entry
 from dreamerad_data.vocab import load_vocabulary
 from dreamerad_models.checkpoint import optimiser_step
 from dreamerad_models.grpo import (
+    ORACLE_EPS,
     LossConfig,
     RewardConfig,
     SamplingConfig,
@@ -61,8 +62,6 @@ from dreamerad_models.world_model import WorldModel
 
 #: Exploration modes: the paper's vocabulary sampling, or WorldRFT-style Gaussian perturbation.
 EXPLORATIONS: tuple[str, ...] = ("vocabulary", "gaussian")
-#: Label probabilities are clamped to [eps, 1 - eps] before the logit, so an oracle failure is a finite -9.2.
-ORACLE_EPS = 1e-4
 
 
 @dataclass(frozen=True)

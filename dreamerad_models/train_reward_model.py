@@ -34,7 +34,8 @@ from dreamerad_models.imagination import (
     imagine_clips,
     load_frozen_world_model,
 )
-from dreamerad_models.reward_metrics import RewardMetrics, RewardMetricsConfig, reward_metrics
+from dreamerad_models.grpo import ORACLE_EPS, aggregate_rewards, fuse_rewards
+from dreamerad_models.reward_metrics import RewardMetrics, RewardMetricsConfig, reward_metrics, within_group_spearman
 from dreamerad_models.reward_model import PRESETS, REWARD_STEPS, RewardModel, config_from_dict, config_to_dict
 
 #: Label horizons AD-RM predicts, one per step t = 1 .. 8 [s].
@@ -115,10 +116,14 @@ class RewardModelRun:
 
 @dataclass(frozen=True)
 class RewardEvaluation:
-    """Held-out metrics of a checkpoint: RewardMetrics with ``[8 dims, 8 horizons]`` arrays."""
+    """Held-out metrics of a checkpoint: RewardMetrics with ``[8 dims, 8 horizons]`` arrays, and ``ranking``: the
+    mean within-scene Spearman correlation of the fused GRPO reward r_final (``grpo``'s default RewardConfig) from
+    AD-RM against r_final from the true labels, over ``ranked_scenes`` scenes — what GRPO's group advantages use."""
 
     metrics: RewardMetrics
     checkpoint: Path
+    ranking: float
+    ranked_scenes: int
 
 
 def reward_loss(
@@ -277,8 +282,16 @@ def evaluate_reward_model(
                               f"model was trained on vocabulary {record['vocabulary'].get('hash')}")
     # 2. Predictions and metrics.
     probabilities = predict_probabilities(model, data)
+    ranking, ranked = within_group_spearman(fused_reward(probabilities), fused_reward(data.labels),
+                                            np.asarray(data.tokens))
     return RewardEvaluation(metrics=reward_metrics(probabilities.numpy(), data.labels.numpy(), metrics_config),
-                            checkpoint=Path(checkpoint))
+                            checkpoint=Path(checkpoint), ranking=ranking, ranked_scenes=ranked)
+
+
+def fused_reward(probabilities: torch.Tensor, eps: float = ORACLE_EPS) -> np.ndarray:
+    """Per-step probabilities ``[N, 8 steps, 8 dims]`` (clamped to [eps, 1 - eps]) -> GRPO's r_final ``[N]``."""
+    p = probabilities.double().clamp(eps, 1 - eps)
+    return aggregate_rewards(fuse_rewards(torch.log(p) - torch.log1p(-p))).numpy()
 
 
 def format_table(metrics: RewardMetrics) -> str:

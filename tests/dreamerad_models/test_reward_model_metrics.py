@@ -7,7 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from dreamerad_models.reward_metrics import accuracy, binarise, expected_calibration_error, reward_metrics, roc_auc
+from dreamerad_models.reward_metrics import (
+    accuracy,
+    binarise,
+    expected_calibration_error,
+    reward_metrics,
+    roc_auc,
+    within_group_spearman,
+)
 
 
 def test_auc_counts_correctly_ordered_positive_negative_pairs():
@@ -63,3 +70,24 @@ def test_reward_metrics_are_dimension_major():
     others[2, 5] = False
     assert (metrics.auc[others] == 0.0).all() and (metrics.accuracy[others] == 0.0).all()
     np.testing.assert_allclose(metrics.positives, labels.mean(axis=0).T)
+
+
+def test_within_group_ranking_ignores_differences_between_groups():
+    # Group a ranks its three members exactly (rho 1), group b exactly backwards (rho -1): the mean is 0, although
+    # pooled over both groups the scores order the targets well (b's scores are all higher, and so are its targets).
+    scores = [0.1, 0.2, 0.3, 0.9, 0.8, 0.7]
+    targets = [1.0, 2.0, 3.0, 10.0, 11.0, 12.0]
+    groups = ["a", "a", "a", "b", "b", "b"]
+    assert within_group_spearman(scores, targets, groups) == (0.0, 2)
+    assert within_group_spearman(scores[:3], targets[:3], groups[:3]) == (1.0, 1)
+
+
+def test_within_group_ranking_skips_small_or_constant_groups_and_counts_flat_scores_as_zero():
+    scores = [0.5, 0.5, 0.5, 0.1, 0.2, 0.4, 0.3]
+    targets = [1.0, 2.0, 3.0, 5.0, 5.0, 1.0, 2.0]
+    groups = [0, 0, 0, 1, 1, 2, 2]  # group 0: flat scores -> 0; group 1: constant targets; group 2: two members
+    assert within_group_spearman(scores, targets, groups) == (0.0, 1)
+    rho, used = within_group_spearman([1.0, 2.0], [2.0, 1.0], [0, 0])
+    assert math.isnan(rho) and used == 0
+    with pytest.raises(ValueError, match="equal \\[N\\] arrays"):
+        within_group_spearman([1.0, 2.0], [1.0], [0, 0])

@@ -165,6 +165,7 @@ def test_evaluation_reports_every_dimension_and_horizon(world, cache, tmp_path):
     np.testing.assert_allclose(metrics.positives, (np.concatenate(rows) >= 0.5).mean(axis=0).T)
     table = format_table(metrics)
     assert "AUC" in table and "ECE" in table and table.count("\nhc ") == 3 and "4.0s" in table
+    assert -1.0 <= evaluation.ranking <= 1.0 and 0 < evaluation.ranked_scenes <= EVAL_SCENES
 
 
 def test_reward_logits_imagine_candidates_from_their_poses(world):
@@ -196,6 +197,7 @@ def test_cli_trains_and_prints_the_evaluation_table(world, cache, tmp_path):
     assert done.exit_code == 0, done.output
     assert f"over 2 steps on {TRAIN_SCENES * (V - 1)} clips" in done.output, done.output
     assert f"AD-RM on {EVAL_SCENES * (V - 1)} clips" in done.output
+    assert "within-scene ranking of the fused reward r_final" in done.output
     done = CliRunner().invoke(reward_model_command, args + ["--eval-labels", str(root / "eval_labels")])
     assert done.exit_code == 2 and "--eval-labels and --eval-latents go together" in done.output
 
