@@ -156,37 +156,53 @@ def grpo_runs(cfg: GrpoConfig) -> dict[str, tuple[float | None, GrpoConfig]]:
     }
 
 
-def run_seed(root: Path, out: Path, cfg: BenchConfig, seed: int, times: dict[str, float]) -> dict[str, object]:
-    """Models of one seed under ``out`` (replaced), every policy scored on the test split of the data in ``root``:
-    {"policies": name -> columns, "auc_4s": AD-RM AUC per dimension}."""
-    shutil.rmtree(out, ignore_errors=True)
+def run_seed(root: Path, out: Path, cfg: BenchConfig, seed: int, times: dict[str, float],
+             resume: bool = False) -> dict[str, object]:
+    """Models of one seed under ``out`` (replaced, or with ``resume`` kept: checkpoints already there are reused
+    and a finished seed's result.json is returned as is), every policy scored on the test split of the data in
+    ``root``: {"policies": name -> columns, "auc_4s": AD-RM AUC per dimension, "ranking": within-scene Spearman}."""
+    if resume and (out / "result.json").is_file():
+        return json.loads((out / "result.json").read_text())
+    if not resume:
+        shutil.rmtree(out, ignore_errors=True)
+
+    def missing(path: Path) -> bool:
+        return not (resume and path.is_file())
+
     start = time.perf_counter()
-    wm = train_world_model(root / "train_latents", out / "wm.pt", "tiny", WorldModelTrainConfig(
-        flow_steps=cfg.world_model_flow_steps, shortcut_steps=cfg.world_model_shortcut_steps, batch_size=16,
-        seed=seed, threads=1, device="cpu")).checkpoint
+    wm = out / "wm.pt"
+    if missing(wm):
+        train_world_model(root / "train_latents", wm, "tiny", WorldModelTrainConfig(
+            flow_steps=cfg.world_model_flow_steps, shortcut_steps=cfg.world_model_shortcut_steps, batch_size=16,
+            seed=seed, threads=1, device="cpu"))
     timed(times, "world model", start)
     start = time.perf_counter()
     reward_models = {}
     for scale in DATA_SCALES:
         name = scale_name(scale)
-        reward_models[scale] = train_reward_model(
-            root / f"{name}_labels", root / f"{name}_latents", wm, out / f"rm_{name}.pt", "tiny",
-            RewardTrainConfig(steps=cfg.reward_steps, batch_size=32, seed=seed, threads=1)).checkpoint
+        reward_models[scale] = out / f"rm_{name}.pt"
+        if missing(reward_models[scale]):
+            train_reward_model(root / f"{name}_labels", root / f"{name}_latents", wm, reward_models[scale], "tiny",
+                               RewardTrainConfig(steps=cfg.reward_steps, batch_size=32, seed=seed, threads=1))
     timed(times, "reward models", start)
     start = time.perf_counter()
-    auc = evaluate_reward_model(reward_models[1.0], root / "val_labels", root / "val_latents", wm).metrics.auc[:, -1]
+    evaluation = evaluate_reward_model(reward_models[1.0], root / "val_labels", root / "val_latents", wm)
+    auc = evaluation.metrics.auc[:, -1]
     timed(times, "reward-model eval", start)
     start = time.perf_counter()
-    sft = train_policy(root / "train_latents", root / "vocab.npy", out / "sft.pt", "tiny",
-                       SftConfig(steps=cfg.sft_steps, batch_size=32, seed=seed)).checkpoint
+    sft = out / "sft.pt"
+    if missing(sft):
+        train_policy(root / "train_latents", root / "vocab.npy", sft, "tiny",
+                     SftConfig(steps=cfg.sft_steps, batch_size=32, seed=seed))
     timed(times, "sft", start)
     policies = {"SFT": sft}
     for name, (scale, grpo) in grpo_runs(dataclasses.replace(cfg.grpo, seed=seed)).items():
         start = time.perf_counter()
         reward_model = None if scale is None else reward_models[scale]
-        run = train_grpo(root / "train_labels", root / "train_latents", root / "vocab.npy", sft,
-                         out / f"{name.replace(' ', '_').replace('%', 'pct')}.pt", wm, reward_model, "tiny", grpo)
-        policies[name] = run.checkpoint
+        policies[name] = out / f"{name.replace(' ', '_').replace('%', 'pct')}.pt"
+        if missing(policies[name]):
+            train_grpo(root / "train_labels", root / "train_latents", root / "vocab.npy", sft, policies[name], wm,
+                       reward_model, "tiny", grpo)
         timed(times, "grpo", start)
     start = time.perf_counter()
     columns = {}
@@ -195,7 +211,9 @@ def run_seed(root: Path, out: Path, cfg: BenchConfig, seed: int, times: dict[str
                                  name.replace(" ", "_").replace("%", "pct")).result  # in process: no pool start-up
         columns[name] = {c: 100 * float(result.summary.columns[c]) for c in COLUMNS}
     timed(times, "evaluate", start)
-    return {"policies": columns, "auc_4s": [float(a) for a in auc]}
+    result = {"policies": columns, "auc_4s": [float(a) for a in auc], "ranking": evaluation.ranking}
+    (out / "result.json").write_text(json.dumps(result, indent=2))
+    return result
 
 
 def mean_spread(values: Iterable[float]) -> str:
@@ -225,6 +243,10 @@ def report(results: dict[int, dict[str, object]]) -> str:
         col = col[np.isfinite(col)]
         cells.append("-" if not col.size else (f"{col.mean():.3f}" if col.size == 1 else f"{col.mean():.3f} +- {col.std(ddof=1):.3f}"))
     lines.append("| " + " | ".join(cells) + " |")
+    ranking = [results[s].get("ranking") for s in seeds]
+    if all(r is not None for r in ranking):
+        lines += ["", "AD-RM within-scene ranking of r_final (Spearman against the true labels' r_final, val split): "
+                  + " / ".join(f"{r:.3f}" for r in ranking) + f" (mean {np.mean(ranking):.3f})"]
     return "\n".join(lines) + "\n"
 
 
@@ -233,9 +255,13 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="Smoke configuration (one seed unless --seeds).")
     parser.add_argument("--seeds", type=int, nargs="+", default=None)
     parser.add_argument("--out", type=Path, default=None, help="Work directory (default: a temporary one).")
+    parser.add_argument("--resume", action="store_true",
+                        help="With --out: keep the seeds' checkpoints and finished results already there.")
     parser.add_argument("--workers", type=int, default=None,
                         help="Label processes (default 2; 1 with --quick, where a pool's start-up costs more).")
     args = parser.parse_args()
+    if args.resume and args.out is None:
+        parser.error("--resume needs --out")
     torch.set_num_threads(1)
     cfg = QUICK if args.quick else BenchConfig()
     workers = args.workers if args.workers is not None else (1 if args.quick else 2)
@@ -250,7 +276,7 @@ def main() -> None:
         if not (marker.is_file() and marker.read_text() == record):  # --out with data of this config: reuse it
             build_data(data, cfg, workers, times)
             marker.write_text(record)
-        results = {seed: run_seed(data, root / f"seed{seed}", cfg, seed, times) for seed in seeds}
+        results = {seed: run_seed(data, root / f"seed{seed}", cfg, seed, times, args.resume) for seed in seeds}
         text = report(results)
         total = time.perf_counter() - started
     print(f"# bench_rl ({'quick' if args.quick else 'full'}): {cfg.train_scenes} train / {cfg.val_scenes} val / "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -19,11 +20,14 @@ def optimiser_step(optimiser: torch.optim.Optimizer, loss: torch.Tensor) -> floa
 def save_checkpoint(path: str | Path, model: torch.nn.Module, model_config: dict[str, Any],
                     train_config: dict[str, Any], extra: dict[str, Any] | None = None) -> Path:
     """Write weights beside both configs and any ``extra`` entries (e.g. EMA weights; parent folders created);
-    returns the path."""
+    returns the path. The file appears whole or not at all (written beside it, then renamed), so a killed run
+    never leaves a truncated checkpoint."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {"model": model.state_dict(), "model_config": model_config, "train_config": train_config}
-    torch.save({**state, **(extra or {})}, path)
+    partial = path.with_name(path.name + ".partial")
+    torch.save({**state, **(extra or {})}, partial)
+    os.replace(partial, path)
     return path
 
 
