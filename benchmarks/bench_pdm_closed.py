@@ -2,10 +2,16 @@
 NavSim's own median (0.28 s per scene, measured on a 2-core x86-64 VM: PDM_CLOSED golden README, "NavSim timing").
 
 Usage: python benchmarks/bench_pdm_closed.py [--file navsim_pdm_closed_dev.jsonl.gz] [--repeats 3] [--limit N]
+                                             [--baseline-tree DIR --rounds 3]
 Each scene is planned ``repeats`` times (after one warm-up) and its minimum taken, like NavSim's median of 3 runs
 per scene timed PDM-Closed alone (planner inputs, initialize, compute_planner_trajectory). The scorer time is
-``eval.pdm.closed.scoring.score_proposals`` (prepare_scene + score_states on the 15 simulated proposals) in the
-same run. Target: >= 20x faster than NavSim.
+``eval.pdm.closed.scoring.score_proposals`` (prepare_scene + score_states on the 15 simulated proposals) and the
+simulator time ``eval.pdm.simulate.simulate_states`` on the 15 IDM proposals, both in the same run. Wall and CPU
+(process) time are both reported; on a shared machine trust CPU time and ratios. Target: >= 20x faster than NavSim.
+
+``--baseline-tree DIR`` (a folder holding another version's ``eval/`` package, e.g. from
+``git archive <commit> eval | tar -x -C DIR``) times that version and this one in alternating child processes,
+``--rounds`` times each, and prints both medians per round and their ratio.
 """
 
 from __future__ import annotations
@@ -16,6 +22,9 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse
+import re
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -29,19 +38,53 @@ from eval.pdm.closed.observation import build_observation, red_light_ids
 from eval.pdm.closed.route import load_route
 from eval.pdm.closed.scoring import score_proposals
 from eval.pdm.geometry import ego_coords
+from eval.pdm.inputs import STATE_SIZE
+from eval.pdm.simulate import SimulatorConfig, simulate_states
 
 NAVSIM_MEDIAN_S = 0.28
 TARGET_SPEEDUP = 20.0
-DEFAULT_FILE = Path(__file__).resolve().parents[1].parent / "shared" / "golden" / "navsim_pdm_closed_dev.jsonl.gz"
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_FILE = REPO_ROOT.parent / "shared" / "golden" / "navsim_pdm_closed_dev.jsonl.gz"
+MEDIAN_LINE = re.compile(r"^PDM-Closed \(ours\)\s+median\s+([0-9.]+) ms/scene wall, ([0-9.]+) ms/scene CPU", re.M)
 
 
-def _best_of(fn, repeats: int) -> float:
-    best = np.inf
+def _best_of(fn, repeats: int) -> tuple[float, float]:
+    """Minimum wall and CPU seconds of ``repeats`` calls of ``fn``."""
+    best_wall = best_cpu = np.inf
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         fn()
-        best = min(best, time.perf_counter() - start)
-    return best
+        best_wall = min(best_wall, time.perf_counter() - start)
+        best_cpu = min(best_cpu, time.process_time() - start_cpu)
+    return best_wall, best_cpu
+
+
+def _simulator_call(inputs, closed):
+    """The simulator call inside ``plan`` rebuilt from the plan's outputs (the 41 IDM poses of each proposal)."""
+    poses = closed.unrolled.poses[:, : closed.simulated_states.shape[1]]
+    states = np.zeros(poses.shape[:2] + (STATE_SIZE,))
+    states[..., :3] = poses
+    config = SimulatorConfig()
+    return lambda: simulate_states(inputs.initial_state, states, inputs.vehicle, config, inputs.token)
+
+
+def _compare(args: argparse.Namespace) -> None:
+    """This tree and ``--baseline-tree`` in alternating child processes, ``--rounds`` times each."""
+    forwarded = ["--file", str(args.file), "--repeats", str(args.repeats), "--limit", str(args.limit)]
+    trees = {"baseline": args.baseline_tree.resolve(), "this tree": REPO_ROOT}
+    for round_idx in range(args.rounds):
+        cpu = {}
+        for name, tree in trees.items():
+            env = dict(os.environ, PYTHONPATH=str(tree))
+            run = subprocess.run([sys.executable, __file__, *forwarded], env=env, cwd=tree, capture_output=True,
+                                 text=True, check=True)
+            match = MEDIAN_LINE.search(run.stdout)
+            if match is None:
+                raise RuntimeError(f"no median line in the output of {tree}:\n{run.stdout}{run.stderr}")
+            cpu[name] = float(match.group(2))
+            print(f"round {round_idx + 1}  {name:9s} median {float(match.group(1)):6.1f} ms wall, "
+                  f"{cpu[name]:6.1f} ms CPU per scene")
+        print(f"round {round_idx + 1}  this tree / baseline (CPU): {cpu['this tree'] / cpu['baseline']:.2f}")
 
 
 def _scorer_call(inputs, closed):
@@ -64,26 +107,40 @@ def main() -> None:
     parser.add_argument("--file", type=Path, default=DEFAULT_FILE)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--limit", type=int, default=0, help="Only the first N scenes (0 = all).")
+    parser.add_argument("--baseline-tree", type=Path, default=None,
+                        help="Folder holding another version's eval/ package: time both, alternating.")
+    parser.add_argument("--rounds", type=int, default=3, help="Alternating rounds with --baseline-tree.")
     args = parser.parse_args()
+    if args.baseline_tree is not None:
+        if not (args.baseline_tree / "eval" / "pdm" / "closed").is_dir():
+            parser.error(f"--baseline-tree {args.baseline_tree}: no eval/pdm/closed package there")
+        _compare(args)
+        return
     records = list(iter_records(args.file))
     if args.limit:
         records = records[: args.limit]
-    planner_s, scorer_s = [], []
+    planner, scorer, simulator = [], [], []  # (wall, cpu) per scene
     for record in records:
         inputs = record_to_inputs(record)
         closed = plan(inputs)  # warm-up
-        planner_s.append(_best_of(lambda inputs=inputs: plan(inputs), args.repeats))
-        scorer_s.append(_best_of(_scorer_call(inputs, closed), args.repeats))
-    med_plan, med_score = float(np.median(planner_s)), float(np.median(scorer_s))
-    speedup = NAVSIM_MEDIAN_S / med_plan
+        planner.append(_best_of(lambda inputs=inputs: plan(inputs), args.repeats))
+        scorer.append(_best_of(_scorer_call(inputs, closed), args.repeats))
+        simulator.append(_best_of(_simulator_call(inputs, closed), args.repeats))
+    planner_s, scorer_s, simulator_s = (np.asarray(x) for x in (planner, scorer, simulator))
+    med_plan, med_cpu = float(np.median(planner_s[:, 0])), float(np.median(planner_s[:, 1]))
+    med_score, med_sim = float(np.median(scorer_s[:, 1])), float(np.median(simulator_s[:, 1]))
+    speedup = NAVSIM_MEDIAN_S / med_cpu
     print(f"scenes: {len(records)} ({args.file.name}), one core, best of {args.repeats} per scene")
-    print(f"PDM-Closed (ours)   median {med_plan * 1e3:8.1f} ms/scene  (range {min(planner_s) * 1e3:.1f} - "
-          f"{max(planner_s) * 1e3:.1f} ms)")
-    print(f"  of which scorer   median {med_score * 1e3:8.1f} ms/scene  ({med_score / med_plan:.0%} of the planner)")
-    print(f"  planner w/o scorer median {(np.median(np.subtract(planner_s, scorer_s))) * 1e3:7.1f} ms/scene")
+    print(f"PDM-Closed (ours)   median {med_plan * 1e3:8.1f} ms/scene wall, {med_cpu * 1e3:.1f} ms/scene CPU  "
+          f"(CPU range {planner_s[:, 1].min() * 1e3:.1f} - {planner_s[:, 1].max() * 1e3:.1f} ms)")
+    print(f"  of which scorer   median {med_score * 1e3:8.1f} ms/scene CPU  ({med_score / med_cpu:.0%} of the planner)")
+    print(f"  of which simulator median {med_sim * 1e3:7.1f} ms/scene CPU  ({med_sim / med_cpu:.0%} of the planner)")
+    rest = np.median(planner_s[:, 1] - scorer_s[:, 1] - simulator_s[:, 1])
+    print(f"  the rest (map, observation, IDM) median {rest * 1e3:.1f} ms/scene CPU")
     print(f"NavSim PDM-Closed   median {NAVSIM_MEDIAN_S * 1e3:8.1f} ms/scene  (golden README)")
     verdict = "meets" if speedup >= TARGET_SPEEDUP else "misses"
-    print(f"speed-up vs NavSim: {speedup:.1f}x ({verdict} the {TARGET_SPEEDUP:.0f}x target)")
+    print(f"speed-up vs NavSim (CPU): {speedup:.1f}x ({verdict} the {TARGET_SPEEDUP:.0f}x target, "
+          f"{NAVSIM_MEDIAN_S / TARGET_SPEEDUP * 1e3:.0f} ms/scene)")
 
 
 if __name__ == "__main__":

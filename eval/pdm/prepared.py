@@ -245,7 +245,7 @@ def build_obstacles(inputs: SceneInputs, config: ScorerConfig) -> Obstacles:
         if str(tl.lane_connector_ids[k]) in route_ids and red[k].any()
     ]
     map_tokens = inputs.map.tokens.tolist()
-    map_polys = inputs.map.polygons.to_shapely()
+    map_polys = inputs.map.polygons.to_shapely() if lit else None  # only red lights read the map
     rl_polys = np.full((len(lit), num_frames), None, dtype=object)
     rl_bounds = np.full((len(lit), num_frames, 4), np.nan)
     rl_present = np.zeros((len(lit), num_frames), dtype=bool)

@@ -82,6 +82,11 @@ def _take(polygons: ObjectArray, rows: IntArray) -> ObjectArray:
     return out
 
 
+def _groups(keys: IntArray, values: IntArray, count: int) -> tuple[IntArray, ...]:
+    """``values`` split by ``keys`` (sorted ascending) -> ``count`` arrays, the ``k``-th = ``values[keys == k]``."""
+    return tuple(np.split(values.astype(np.int64), np.searchsorted(keys, np.arange(1, count))))
+
+
 def build_lane_map(inputs: SceneInputs) -> LaneMap:
     """Index the lane graph, roadblock table and map polygons of ``inputs`` (InputError when parts are missing)."""
     lanes = inputs.lanes
@@ -105,15 +110,17 @@ def build_lane_map(inputs: SceneInputs) -> LaneMap:
     succ = lanes.successors
     order = np.lexsort((succ[:, 1], succ[:, 0])) if succ.size else np.zeros(0, dtype=np.int64)
     succ = succ[order]
-    lane_outgoing = tuple(succ[succ[:, 0] == i, 1] for i in range(n))
+    lane_outgoing = _groups(succ[:, 0], succ[:, 1], n)
     # Block edges from the lane edges (nuPlan: connectors whose from / to block is this one, in table order).
     block_edges = np.unique(np.stack([lane_block[succ[:, 0]], lane_block[succ[:, 1]]], axis=1), axis=0) \
         if succ.size else np.zeros((0, 2), dtype=np.int64)
     block_edges = block_edges[block_edges[:, 0] != block_edges[:, 1]]
     nb = block_ids.shape[0]
-    block_outgoing = tuple(np.sort(block_edges[block_edges[:, 0] == b, 1]) for b in range(nb))
-    block_incoming = tuple(np.sort(block_edges[block_edges[:, 1] == b, 0]) for b in range(nb))
-    block_lanes = tuple(np.flatnonzero(lane_block == b) for b in range(nb))
+    block_outgoing = _groups(block_edges[:, 0], block_edges[:, 1], nb)  # unique rows: sorted by (from, to)
+    by_target = np.lexsort((block_edges[:, 0], block_edges[:, 1]))
+    block_incoming = _groups(block_edges[by_target, 1], block_edges[by_target, 0], nb)
+    by_block = np.argsort(lane_block, kind="stable")
+    block_lanes = _groups(lane_block[by_block], by_block, nb)
     counts = np.diff(lanes.baseline_offsets)
     lengths = np.zeros(n, dtype=np.float64)
     ok = np.flatnonzero(counts > 1)

@@ -132,10 +132,10 @@ def build_observation(
     times = samples * config.interval_s
     num_l = red_ids.shape[0]
     polys = np.empty((samples.size, rows.size + num_l), dtype=object)
-    for s, t in enumerate(times):
-        moved = corners0 + (float(t) * dxy)[:, None, :] if rows.size else corners0
-        polys[s, : rows.size] = polygons_from_corners(moved)
-        polys[s, rows.size :] = red_polygons
+    if rows.size:  # every map's boxes in one call: corners0 + t * dxy per map (t a float64 scalar per map)
+        moved = corners0[None] + (times[:, None, None] * dxy[None])[:, :, None, :]  # [S, O, 4, 2]
+        polys[:, : rows.size] = polygons_from_corners(moved.reshape(-1, 4, 2)).reshape(samples.size, rows.size)
+    polys[:, rows.size :] = red_polygons
     # 3. Collided: intersects the ego footprint at t = 0 (red lights: the ego fully inside).
     ego_poly = polygons_from_corners(ego[None])[0]
     collided = np.zeros(rows.size + num_l, dtype=bool)

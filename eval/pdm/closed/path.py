@@ -94,9 +94,70 @@ def linear_interpolate(x: FloatArray, y: FloatArray, x_new: FloatArray) -> Float
     return slope * (x_new - x_lo)[:, None] + y_lo
 
 
+#: Below this many points ``project`` hands the points to GEOS; from it on it runs the pruned numpy kernel.
+_NUMPY_PROJECT_MIN_POINTS = 16
+#: Margin of the candidate-segment test in ``project`` [m] (far above rounding at map coordinates).
+_PROJECT_MARGIN_M = 1e-6
+
+
 def project(path: Path, points: FloatArray) -> FloatArray:
-    """Arc length of the nearest path point to each of ``points: [K, 2]`` -> [K] [m] (shapely ``project``)."""
-    return np.asarray(shapely.line_locate_point(path.line, shapely.points(points)), dtype=np.float64)
+    """Arc length of the nearest path point to each of ``points: [K, 2]`` -> [K] [m] (shapely ``project``).
+
+    From a few points on, GEOS ``LengthIndexOfPoint`` is computed in numpy with the same arithmetic on the segments
+    that can be nearest (distance to the nearest vertex bounds the answer from above; a segment whose nearer end is
+    farther than that plus half its length cannot be nearer). Same results as shapely, bit for bit.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if pts.shape[0] >= _NUMPY_PROJECT_MIN_POINTS:  # repeated points (static objects in every map) projected once
+        order = np.lexsort((pts[:, 1], pts[:, 0]))
+        ordered = pts[order]
+        first = np.ones(pts.shape[0], dtype=bool)
+        first[1:] = (ordered[1:, 0] != ordered[:-1, 0]) | (ordered[1:, 1] != ordered[:-1, 1])
+        if not first.all():
+            inverse = np.empty(pts.shape[0], dtype=np.int64)
+            inverse[order] = np.cumsum(first) - 1
+            return _project_distinct(path, ordered[first])[inverse]
+    return _project_distinct(path, pts)
+
+
+def _project_distinct(path: Path, pts: FloatArray) -> FloatArray:
+    """``project`` of ``pts: [K, 2]``: GEOS for a few points, else the pruned numpy kernel -> [K] [m]."""
+    xy = path.poses[:, :2]
+    if pts.shape[0] < _NUMPY_PROJECT_MIN_POINTS or xy.shape[0] < 2:
+        return np.asarray(shapely.line_locate_point(path.line, shapely.points(pts)), dtype=np.float64)
+    # 1. Candidate (point, segment) pairs.
+    gx = pts[:, 0, None] - xy[None, :, 0]
+    gy = pts[:, 1, None] - xy[None, :, 1]
+    vertex_dist = np.sqrt(gx * gx + gy * gy)  # [K, V]
+    upper = vertex_dist.min(axis=1) + _PROJECT_MARGIN_M
+    seg_len = np.diff(path.progress_m)  # only for the bound; the kernel uses GEOS's own segment length
+    lower = np.minimum(vertex_dist[:, :-1], vertex_dist[:, 1:]) - seg_len / 2.0
+    point_idx, seg_idx = np.nonzero(lower <= upper[:, None])  # row-major: segments ascending per point
+    # 2. GEOS's point-to-segment distance and measure on the candidates.
+    ax, ay = xy[seg_idx, 0], xy[seg_idx, 1]
+    bx, by = xy[seg_idx + 1, 0], xy[seg_idx + 1, 1]
+    px, py = pts[point_idx, 0], pts[point_idx, 1]
+    dx, dy = bx - ax, by - ay
+    len2 = dx * dx + dy * dy
+    qx, qy = px - ax, py - ay
+    ex, ey = px - bx, py - by
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = (qx * dx + qy * dy) / len2  # NaN on zero-length segments
+        s = ((ay - py) * dx - (ax - px) * dy) / len2
+    dist = np.where(r <= 0.0, np.sqrt(qx * qx + qy * qy),
+                    np.where(r >= 1.0, np.sqrt(ex * ex + ey * ey), np.abs(s) * np.sqrt(len2)))
+    dist = np.where((dx == 0.0) & (dy == 0.0), np.sqrt(qx * qx + qy * qy), dist)
+    # 3. Per point the first segment of minimal distance (GEOS keeps the first strictly smaller one).
+    starts = np.flatnonzero(np.diff(point_idx, prepend=-1))  # every point has a candidate (its nearest vertex's)
+    best = np.minimum.reduceat(dist, starts)
+    first = np.flatnonzero(dist == best[point_idx])
+    first = first[np.diff(point_idx[first], prepend=-1) != 0]
+    r_best = r[first]
+    r_best = np.where((qx[first] == 0.0) & (qy[first] == 0.0), 0.0,
+                      np.where((ex[first] == 0.0) & (ey[first] == 0.0), 1.0, r_best))
+    start = path.progress_m[seg_idx[first]]
+    length = np.sqrt(len2[first])
+    return np.where(r_best <= 0.0, start, np.where(r_best <= 1.0, start + r_best * length, start + length))
 
 
 def substring(path: Path, start_m: float, end_m: float) -> object:

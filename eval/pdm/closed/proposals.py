@@ -80,7 +80,7 @@ def driving_corridor(path: Path, start_m: float, max_target_mps: float, vehicle:
 class CorridorTable:
     """Objects in the paths' corridors per occupancy map, found once per scene: ``cols[m]`` observation columns in
     any corridor of map ``m`` (collided ones removed, ascending) and ``progress[m]: [L, len(cols[m])]`` their
-    centroids' arc length along each path [m], NaN where the object is not in that path's corridor."""
+    centroids' arc length along each path [m], -inf where the object is not in that path's corridor (never ahead)."""
 
     cols: tuple[IntArray, ...]
     progress: tuple[FloatArray, ...]
@@ -100,17 +100,15 @@ def corridor_table(paths: tuple[Path, ...], corridors: tuple[object, ...], obser
     pairs = np.asarray(tree.query(np.asarray(corridors, dtype=object), predicate="intersects"), dtype=np.int64)
     pairs = pairs[:, ~obs.collided[pairs[1] % num_cols]]
     union = np.unique(pairs[1])  # flat indices, map-major then column
-    progress = np.full((num_l, union.size), np.nan)
+    progress = np.full((num_l, union.size), -np.inf)
     centroids = shapely.get_coordinates(shapely.centroid(flat[union])) if union.size else np.zeros((0, 2))
     for lateral, path in enumerate(paths):
         mine = np.isin(union, pairs[1, pairs[0] == lateral])
         if mine.any():
             progress[lateral, mine] = project(path, centroids[mine])
     bounds = np.searchsorted(union // num_cols, np.arange(num_maps + 1))
-    return CorridorTable(
-        tuple(union[bounds[m] : bounds[m + 1]] % num_cols for m in range(num_maps)),
-        tuple(progress[:, bounds[m] : bounds[m + 1]] for m in range(num_maps)),
-    )
+    spans = [slice(bounds[m], bounds[m + 1]) for m in range(num_maps)]
+    return CorridorTable(tuple(union[span] % num_cols for span in spans), tuple(progress[:, span] for span in spans))
 
 
 @dataclass(frozen=True)
@@ -118,7 +116,9 @@ class _Rows:
     """Per-call constants of the proposals being unrolled (hoisted out of the step loop): ``rows`` a slice of the
     proposal axis, ``lateral: [R]`` path index, ``targets_mps: [R]``, the rows' padded path arrays
     ``progress_m: [R, V]`` / ``unwrapped: [R, V, 3]`` / ``last: [R]`` (vertex count - 1) / ``length_m: [R]``,
-    and ``arange: [R]``."""
+    ``flat_offset: [R]`` (row start in the flattened ``[R * V]`` path arrays), ``slope_flat: [R * V, 3]`` the
+    interpolation slope of the segment starting at each vertex (``interp1d``'s ``(y_hi - y_lo) / (x_hi - x_lo)``,
+    computed once instead of per step), and ``arange: [R]``."""
 
     rows: slice
     lateral: IntArray
@@ -129,15 +129,27 @@ class _Rows:
     last: IntArray
     length_m: FloatArray
     arange: IntArray
+    progress_flat: FloatArray
+    unwrapped_flat: FloatArray
+    flat_offset: IntArray
+    slope_flat: FloatArray
 
 
 def _rows(ctx: _Context, u: Unrolled, start: int, stop: int) -> _Rows:
     """The constants of proposals ``start:stop`` for ``_step``."""
     lateral = u.lateral_idx[start:stop]
     stack = ctx.stack
+    progress = stack.progress_m[lateral]
+    unwrapped = stack.unwrapped[lateral]
+    num_v = progress.shape[1]
+    slope = np.zeros_like(unwrapped)
+    if num_v > 1:
+        with np.errstate(invalid="ignore", divide="ignore"):  # padding (inf - inf) and repeated vertices
+            slope[:, :-1] = (unwrapped[:, 1:] - unwrapped[:, :-1]) / (progress[:, 1:] - progress[:, :-1])[..., None]
     return _Rows(slice(start, stop), lateral, lateral.tolist(), u.targets_mps[u.longitudinal_idx[start:stop]],
-                 stack.progress_m[lateral], stack.unwrapped[lateral], stack.count[lateral] - 1,
-                 stack.length_m[lateral], np.arange(stop - start))
+                 progress, unwrapped, stack.count[lateral] - 1, stack.length_m[lateral], np.arange(stop - start),
+                 progress.reshape(-1), unwrapped.reshape(-1, 3), np.arange(stop - start) * num_v,
+                 slope.reshape(-1, 3))
 
 
 def _navsim_first(ctx: _Context, lateral: int, m: int, tied_cols: IntArray) -> int:
@@ -175,40 +187,41 @@ def _update_leaders(ctx: _Context, u: Unrolled, r: _Rows, time_idx: int) -> None
     cols = ctx.table.cols[m]
     current = u.idm[rows, time_idx - 1, 0]
     num = r.arange.shape[0]
-    has_ahead = np.zeros(num, dtype=bool)
-    nearest_dist = np.zeros(num)
-    nearest_col = np.full(num, -1, dtype=np.int64)
-    ahead = None
+    has_ahead_list = [False] * num
+    reached = current.tolist()
+    velocity_list = [0.0] * num
+    object_list = [False] * num
     if cols.size:
         # Objects in the row's corridor whose centroid projects ahead of it; the nearest by polygon distance.
-        with np.errstate(invalid="ignore"):
-            ahead = ctx.table.progress[m][r.lateral] > current[:, None]  # NaN (other corridor) -> False
-    if ahead is not None and ahead.any():
-        ego_polys = _ego_footprints(u.poses[rows, time_idx - 1], ctx.vehicle)
-        pair_row, pair_col = np.nonzero(ahead)  # distances only where an object is ahead (the rest are masked)
-        masked = np.full(ahead.shape, np.inf)
-        masked[pair_row, pair_col] = shapely.distance(ego_polys[pair_row], obs.polygons[m][cols[pair_col]])
-        j = np.argmin(masked, axis=1)
+        ahead = ctx.table.progress[m][r.lateral] > current[:, None]  # -inf (other corridor) -> False
         has_ahead = ahead.any(axis=1)
-        nearest_dist = masked[r.arange, j]
-        nearest_col = cols[j]
-        for k in np.flatnonzero(has_ahead & ((masked == nearest_dist[:, None]).sum(axis=1) > 1)):
-            nearest_col[k] = _navsim_first(ctx, r.lateral_list[k], m, cols[masked[k] == nearest_dist[k]])
-    is_object = has_ahead & (nearest_col < obs.agent_rows.shape[0])
-    velocity_list = [0.0] * num
-    if is_object.any():
-        col = np.where(is_object, nearest_col, 0)
-        rel = normalize_angle(obs.headings[col] - u.poses[rows, time_idx - 1, 2])
-        velocity_list = np.where(obs.is_agent_class[col], np.cos(rel) * obs.speed_mps[col], 0.0).tolist()
+        if has_ahead.any():
+            poses = u.poses[rows, time_idx - 1]
+            pair_row, pair_col = np.nonzero(ahead)  # distances only where an object is ahead (the rest are masked)
+            ego_polys = _ego_footprints(poses, ctx.vehicle)
+            masked = np.full(ahead.shape, np.inf)
+            masked[pair_row, pair_col] = shapely.distance(ego_polys[pair_row], obs.polygons[m][cols[pair_col]])
+            j = np.argmin(masked, axis=1)
+            nearest_dist = masked[r.arange, j]
+            nearest_col = cols[j]
+            for k in np.flatnonzero(has_ahead & ((masked == nearest_dist[:, None]).sum(axis=1) > 1)):
+                nearest_col[k] = _navsim_first(ctx, r.lateral_list[k], m, cols[masked[k] == nearest_dist[k]])
+            is_object = has_ahead & (nearest_col < obs.agent_rows.shape[0])
+            if is_object.any():
+                col = np.where(is_object, nearest_col, 0)
+                rel = normalize_angle(obs.headings[col] - poses[:, 2])
+                velocity_list = np.where(obs.is_agent_class[col], np.cos(rel) * obs.speed_mps[col], 0.0).tolist()
+            has_ahead_list = has_ahead.tolist()
+            object_list = is_object.tolist()
+            reached = (current + nearest_dist).tolist()  # inf where nothing is ahead (not read)
     # One buffer per path and step, written proposal by proposal (fields not written carry over).
     half_length = ctx.vehicle.length_m / 2
     lengths = ctx.stack.length_m.tolist()
-    reached = (current + nearest_dist).tolist()
     buffers = []
     previous_lateral = -1
     progress_b = velocity_b = rear_b = 0.0
-    for lat, ahead_k, object_k, reached_k, velocity_k in zip(r.lateral_list, has_ahead.tolist(),
-                                                             is_object.tolist(), reached, velocity_list):
+    for lat, ahead_k, object_k, reached_k, velocity_k in zip(r.lateral_list, has_ahead_list, object_list, reached,
+                                                             velocity_list):
         if lat != previous_lateral:
             progress_b = velocity_b = rear_b = 0.0
             previous_lateral = lat
@@ -223,23 +236,27 @@ def _update_leaders(ctx: _Context, u: Unrolled, r: _Rows, time_idx: int) -> None
 
 
 def _interpolate_rows(r: _Rows, distances_m: FloatArray, min_distance_m: float) -> FloatArray:
-    """``interpolate_poses`` of each row's path at ``distances_m: [R]`` -> [R, 3] (same arithmetic: the insertion
-    index is the count of vertices with smaller progress; the rows' path arrays are gathered once per unrolling)."""
-    clipped = np.minimum(np.maximum(distances_m, min_distance_m), r.length_m)
-    x = r.progress_m
-    hi = np.minimum(np.maximum((x < clipped[:, None]).sum(axis=1), 1), r.last)
+    """``interpolate_poses`` of each row's path at ``distances_m: [R]`` or ``[R, K]`` -> [R, 3] or [R, K, 3] (same
+    arithmetic: the insertion index is the count of vertices with smaller progress, the slope ``interp1d``'s; the
+    rows' path arrays are gathered once per unrolling)."""
+    batch = distances_m.ndim == 2
+    length, last, offset = (r.length_m[:, None], r.last[:, None], r.flat_offset[:, None]) if batch else (
+        r.length_m, r.last, r.flat_offset)
+    progress = r.progress_m[:, None, :] if batch else r.progress_m
+    clipped = np.minimum(np.maximum(distances_m, min_distance_m), length)
+    hi = np.minimum(np.maximum((progress < clipped[..., None]).sum(axis=-1), 1), last) + offset
     lo = hi - 1
-    x_lo = x[r.arange, lo]
-    y_lo = r.unwrapped[r.arange, lo]
-    slope = (r.unwrapped[r.arange, hi] - y_lo) / (x[r.arange, hi] - x_lo)[:, None]
-    out = slope * (clipped - x_lo)[:, None] + y_lo
+    x_lo = r.progress_flat[lo]
+    out = r.slope_flat[lo] * (clipped - x_lo)[..., None] + r.unwrapped_flat[lo]
     out[..., 2] = normalize_angle(out[..., 2])
-    out[np.isnan(out)] = 0.0
+    nan = np.isnan(out)
+    if nan.any():
+        out[nan] = 0.0
     return out
 
 
-def _step(ctx: _Context, u: Unrolled, r: _Rows, time_idx: int) -> None:
-    """Leader, IDM and pose update of proposals ``r.rows`` at ``time_idx`` (all paths at once)."""
+def _step(ctx: _Context, u: Unrolled, r: _Rows, time_idx: int, with_pose: bool) -> None:
+    """Leader, IDM and (``with_pose``) pose update of proposals ``r.rows`` at ``time_idx`` (all paths at once)."""
     _update_leaders(ctx, u, r, time_idx)
     prev = u.idm[r.rows, time_idx - 1]
     lead = u.lead[r.rows, time_idx]
@@ -247,7 +264,22 @@ def _step(ctx: _Context, u: Unrolled, r: _Rows, time_idx: int) -> None:
                     r.targets_mps, ctx.config.interval_s, ctx.config.idm)
     u.idm[r.rows, time_idx, 0] = x
     u.idm[r.rows, time_idx, 1] = v
-    u.poses[r.rows, time_idx] = _interpolate_rows(r, x, ctx.config.path_min_distance_m)
+    if with_pose:
+        u.poses[r.rows, time_idx] = _interpolate_rows(r, x, ctx.config.path_min_distance_m)
+
+
+def _unroll(ctx: _Context, u: Unrolled, r: _Rows, first: int, last: int) -> None:
+    """Steps ``first ... last`` of proposals ``r.rows``. Only the leader search reads poses (of the step before a
+    search step), so only those are interpolated inside the loop; the others follow in one batch at the end."""
+    rate = ctx.config.leading_agent_update_rate
+    deferred = []
+    for time_idx in range(first, last + 1):
+        with_pose = time_idx < last and (time_idx + 1) % rate == 0
+        _step(ctx, u, r, time_idx, with_pose)
+        if not with_pose:
+            deferred.append(time_idx)
+    if deferred:
+        u.poses[r.rows, deferred] = _interpolate_rows(r, u.idm[r.rows][:, deferred, 0], ctx.config.path_min_distance_m)
 
 
 def generate_proposals(
@@ -279,14 +311,11 @@ def generate_proposals(
         corridors.append(driving_corridor(path, progress0, max_target, vehicle, config))
     table = corridor_table(tuple(paths), tuple(corridors), observation, config.strtree_node_capacity)
     ctx = _Context(tuple(paths), tuple(corridors), table, stack_paths(tuple(paths)), observation, vehicle, config)
-    rows = _rows(ctx, u, 0, num_p)
-    for time_idx in range(1, config.proposal_num_poses + 1):
-        _step(ctx, u, rows, time_idx)
+    _unroll(ctx, u, _rows(ctx, u, 0, num_p), 1, config.proposal_num_poses)
     return u, ctx
 
 
 def extend_chosen(u: Unrolled, ctx: _Context, chosen: int) -> None:
     """``PDMGenerator.generate_trajectory``: unroll proposal ``chosen`` alone to the trajectory horizon (in place)."""
-    rows = _rows(ctx, u, chosen, chosen + 1)
-    for time_idx in range(ctx.config.proposal_num_poses + 1, ctx.config.trajectory_num_poses + 1):
-        _step(ctx, u, rows, time_idx)
+    config = ctx.config
+    _unroll(ctx, u, _rows(ctx, u, chosen, chosen + 1), config.proposal_num_poses + 1, config.trajectory_num_poses)

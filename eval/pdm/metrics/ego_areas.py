@@ -70,6 +70,34 @@ class _SortedPoints:
         return idx[(self.y[idx] >= box[1]) & (self.y[idx] <= box[3])]
 
 
+#: Up to this many (box, point) pairs the candidates of every box a loop visits come from one broadcast
+#: comparison; above it each box searches the x-sorted points (fewer operations per call on large inputs).
+_DENSE_BOX_PAIRS = 65536
+
+
+class _BoxCandidates:
+    """Candidates of the closed boxes ``bounds [M, 4]`` among points ``x, y [N]``: ``of(k)`` = indices of the
+    points inside box ``k`` (ascending, or in x order on large inputs; the callers only use them as a set)."""
+
+    def __init__(self, x: FloatArray, y: FloatArray, bounds: FloatArray) -> None:
+        self.x, self.y = x, y
+        self.bounds = bounds
+        self.dense = None
+        self.sorted = None
+        if x.shape[0] * bounds.shape[0] <= _DENSE_BOX_PAIRS:
+            self.dense = ((x[None] >= bounds[:, 0, None]) & (x[None] <= bounds[:, 2, None])
+                          & (y[None] >= bounds[:, 1, None]) & (y[None] <= bounds[:, 3, None]))
+        else:
+            self.sorted = _SortedPoints(np.stack([x, y], axis=1))
+
+    def of(self, k: int, keep: BoolArray) -> IntArray:
+        """Points inside box ``k`` with ``keep`` set (``keep: [N] bool``)."""
+        if self.dense is not None:
+            return np.flatnonzero(self.dense[k] & keep)
+        cand = self.sorted.in_box(self.bounds[k])
+        return cand[keep[cand]]
+
+
 def _inside_any(
     drivable_map: DrivableMap,
     pts: _SortedPoints,
@@ -80,9 +108,11 @@ def _inside_any(
     """``[n]``: point strictly inside at least one of the polygons (``known`` points are taken as inside; tested
     in map order, found points skipped)."""
     found = np.zeros(n, dtype=bool) if known is None else known.copy()
-    for j in polygon_idx:
-        cand = pts.in_box(drivable_map.bounds[j])
-        cand = cand[~found[cand]]
+    if n == 0 or polygon_idx.size == 0:
+        return found
+    boxes = _BoxCandidates(pts.x, pts.y, drivable_map.bounds[polygon_idx])
+    for k, j in enumerate(polygon_idx.tolist()):
+        cand = boxes.of(k, ~found)
         if cand.size:
             found[cand] = shapely.contains_xy(drivable_map.polygons[j], pts.x[cand], pts.y[cand])
     return found
@@ -93,9 +123,11 @@ def _first_container(
 ) -> IntArray:
     """``[n]``: index of the first polygon (in ``polygon_idx`` order) strictly containing each point, -1 if none."""
     found = np.full(n, -1, dtype=np.int64)
-    for j in polygon_idx:
-        cand = pts.in_box(drivable_map.bounds[j])
-        cand = cand[found[cand] < 0]
+    if n == 0 or polygon_idx.size == 0:
+        return found
+    boxes = _BoxCandidates(pts.x, pts.y, drivable_map.bounds[polygon_idx])
+    for k, j in enumerate(polygon_idx.tolist()):
+        cand = boxes.of(k, found < 0)
         if cand.size:
             found[cand[shapely.contains_xy(drivable_map.polygons[j], pts.x[cand], pts.y[cand])]] = j
     return found
@@ -197,13 +229,14 @@ def _compute_ego_areas_sparse(
     lanes_touched = np.zeros(poses, dtype=np.int64)
     any_full = resolved.copy()
     open_pts = (np.flatnonzero(~resolved)[:, None] * 4 + np.arange(4)).reshape(-1)
-    rest = _SortedPoints(corners_xy[open_pts])
-    for j in drivable_map.lane_idx:
-        cand = rest.in_box(drivable_map.bounds[j])
-        cand = cand[~any_full[open_pts[cand] // 4]]
+    rest_x, rest_y = corners_xy[open_pts, 0], corners_xy[open_pts, 1]
+    rest_pose = open_pts // 4
+    boxes = _BoxCandidates(rest_x, rest_y, drivable_map.bounds[drivable_map.lane_idx])
+    for k, j in enumerate(drivable_map.lane_idx.tolist()):
+        cand = boxes.of(k, ~any_full[rest_pose])
         if cand.size == 0:
             continue
-        hit = open_pts[cand[shapely.contains_xy(drivable_map.polygons[j], rest.x[cand], rest.y[cand])]]
+        hit = open_pts[cand[shapely.contains_xy(drivable_map.polygons[j], rest_x[cand], rest_y[cand])]]
         if drivable_map.lane_in_area[j]:
             drivable[hit] = True
         per_pose = np.bincount(hit // 4, minlength=poses)
