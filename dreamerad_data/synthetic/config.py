@@ -95,6 +95,10 @@ class JunctionConfig:
     #: Vehicles on the cross road (crossing on its green, waiting on its red).
     cross_vehicle_count: tuple[int, int] = (0, 3)  # inclusive
     cross_speed_mps: tuple[float, float] = (5.0, 12.0)
+    #: Cross-road front bumpers wait this far before the box [m]; waiting vehicles start this long after their
+    #: light turns green [s].
+    cross_stop_gap_m: float = 1.0
+    cross_start_delay_s: float = 1.0
     #: Share of cross-road vehicles (on a cross green) that turn right onto the ego road beyond the box.
     turning_probability: float = 0.4
     turning_speed_mps: tuple[float, float] = (3.0, 5.5)
@@ -143,8 +147,8 @@ class JunctionConfig:
 
 @dataclass(frozen=True)
 class TrafficConfig:
-    """The IDM that drives leads, adjacent and oncoming vehicles and cars pulling out (``traffic.py``; NavSim
-    ``BatchIDMPolicy`` formula with Treiber's exponent 4)."""
+    """The IDM that drives every vehicle of the traffic (``traffic.py``; NavSim ``BatchIDMPolicy`` formula with
+    Treiber's exponent 4)."""
 
     idm_min_gap_m: float = 2.0
     idm_headway_s: float = 1.2
@@ -249,6 +253,10 @@ class AgentConfig:
     lead_speed_mps: tuple[float, float] = (2.0, 15.0)
     lead_brake_decel_mps2: tuple[float, float] = (1.5, 4.0)
     lead_brake_start_s: tuple[float, float] = (0.0, 1.5)
+    #: A braking lead lowers its IDM desired speed at its brake start: to a standstill on this share of them, else
+    #: to this fraction of its speed.
+    lead_brake_stop_probability: float = 0.6
+    lead_brake_target_fraction: tuple[float, float] = (0.15, 0.5)
     stopped_gap_m: tuple[float, float] = (8.0, 60.0)
     oncoming_speed_mps: tuple[float, float] = (5.0, 15.0)
     oncoming_ahead_m: tuple[float, float] = (20.0, 120.0)
@@ -307,6 +315,18 @@ class AgentConfig:
     #: Distance along the road over which it moves from the curb to the lane centre [m].
     pull_out_merge_m: tuple[float, float] = (10.0, 18.0)
     pull_out_ahead_m: tuple[float, float] = (15.0, 60.0)
+    #: An IDM vehicle behind the ego in its lane (``follower``): its gap to the ego's rear bumper [m] and its speed
+    #: as a factor of the ego's; it treats the ego's t = 0 box, less ``follower_spare_m`` [m], as standing, starts
+    #: at least its IDM desired gap plus ``follower_free_s`` [s] of driving behind it, and is dropped if it would
+    #: brake harder than ``follower_max_decel_mps2`` within the world's 4 s.
+    follower_probability: float = 0.4
+    follower_gap_m: tuple[float, float] = (5.0, 35.0)
+    follower_speed_factor: tuple[float, float] = (0.5, 0.95)
+    follower_spare_m: float = 1.0
+    follower_free_s: float = 4.0
+    follower_max_decel_mps2: float = 2.0
+    #: A cut-in whose IDM rollout needs the hard-gap hold (a step off its speeds by more than this [m]) is dropped.
+    kinematic_tolerance_m: float = 0.005
 
 
 @dataclass(frozen=True)

@@ -65,7 +65,7 @@ from eval.pdm.inputs import (
 )
 
 #: Generator name and version recorded in every scene's provenance.
-GENERATOR_NAME: str = "dreamerad_data.synthetic v3"
+GENERATOR_NAME: str = "dreamerad_data.synthetic v4"
 #: Past detections are at these offsets from the planning frame [s].
 PAST_AGENT_OFFSETS_S: tuple[float, ...] = (-1.5, -1.0, -0.5)
 #: The default configuration (frozen, so safe to share).
@@ -196,6 +196,7 @@ def build_frame(
 
     # 1. Road network (and, at a junction, its signals).
     junction, signals, world_signals, axis_signals, grid_open, left_open = None, None, None, None, None, True
+    grid_cross_open = None
     turn = None
     if kind.startswith("junction"):
         layout, junction = sample_junction(rng, config.road, config.junction, kind)
@@ -210,7 +211,8 @@ def build_frame(
         world_signals = axis_signals
         signals = plan.at(frame_times_s, config.junction)
         if plan.pattern != "none":
-            grid_open = plan.at(grid_times_s, config.junction).ego_green
+            grid_signals = plan.at(grid_times_s, config.junction)
+            grid_open, grid_cross_open = grid_signals.ego_green, grid_signals.cross_green
             left_open = not plan.left_red
         if ego_lane_key is not None:
             connector_id = str(road_map.lanes.lane_ids[junction_map.lane_index[ego_lane_key]])
@@ -272,6 +274,7 @@ def build_frame(
         config.traffic,
         grid_open,
         left_open,
+        grid_cross_open,
     )
     world_tracks = slice_frames(tracks, np.flatnonzero(world_frames))
     tracks = slice_frames(tracks, frame_columns)

@@ -201,15 +201,10 @@ def _turn(
 
 
 def _connector_track(
-    start: tuple[float, float],
-    heading: float,
-    end: tuple[float, float],
-    u0_m: float,
-    speed_mps: float,
-    times: FloatArray,
+    start: tuple[float, float], heading: float, end: tuple[float, float], arc_m: FloatArray, speed_mps: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """A vehicle at constant ``speed_mps`` along a turn connector from ``start`` (heading ``heading``) to ``end``,
-    with straight approach and exit; ``u0_m`` its arc length at t = 0 from ``start`` (< 0 before it) -> (x, y, vx,
+    """A vehicle along a turn connector from ``start`` (heading ``heading``) to ``end``, with straight approach and
+    exit, at arc lengths ``arc_m [T]`` from ``start`` (< 0 before it) and speeds ``speed_mps [T]`` -> (x, y, vx,
     vy, heading) [T] in the junction frame."""
     base, _ = _turn(start, heading, end, 1.0, 0.5, 2.0)
     direction_in = np.array([math.cos(heading), math.sin(heading)])
@@ -219,36 +214,35 @@ def _connector_track(
     seg = np.hypot(*np.diff(path, axis=0).T)
     arc = np.concatenate([[0.0], np.cumsum(seg)]) - 200.0
     headings = np.unwrap(np.arctan2(np.diff(path[:, 1]), np.diff(path[:, 0])))
-    u = u0_m + speed_mps * times
-    x, y = np.interp(u, arc, path[:, 0]), np.interp(u, arc, path[:, 1])
+    x, y = np.interp(arc_m, arc, path[:, 0]), np.interp(arc_m, arc, path[:, 1])
     # the tangent heading, interpolated between vertices (each vertex the mean of its two segments)
     vertex = np.concatenate([headings[:1], 0.5 * (headings[1:] + headings[:-1]), headings[-1:]])
-    h = np.interp(u, arc, vertex)
+    h = np.interp(arc_m, arc, vertex)
     return x, y, speed_mps * np.cos(h), speed_mps * np.sin(h), h
 
 
 def turning_track(
-    junction: Junction, layout: RoadLayout, u0_m: float, speed_mps: float, times: FloatArray
+    junction: Junction, layout: RoadLayout, arc_m: FloatArray, speed_mps: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """A vehicle turning right from the cross road's bottom arm (outer up lane) onto the ego road's curb lane beyond
-    the box, at constant ``speed_mps``; ``u0_m`` its arc length at t = 0 from the bottom stop line (< 0 before it)
+    the box, at arc lengths ``arc_m [T]`` from the bottom stop line (< 0 before it) and speeds ``speed_mps [T]``
     -> (x, y, vx, vy, heading) [T] in the junction frame."""
     j = junction
     start = (j.up_lane_x_m(j.num_up_lanes - 1), j.y0_m)
     end = (j.x1_m, layout.forward_lane_offset_m(layout.num_forward_lanes - 1))
-    return _connector_track(start, math.pi / 2.0, end, u0_m, speed_mps, times)
+    return _connector_track(start, math.pi / 2.0, end, arc_m, speed_mps)
 
 
 def oncoming_left_track(
-    junction: Junction, layout: RoadLayout, u0_m: float, speed_mps: float, times: FloatArray
+    junction: Junction, layout: RoadLayout, arc_m: FloatArray, speed_mps: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """An oncoming vehicle turning left (innermost oncoming lane -> the bottom arm's inner down lane) across the
-    ego's lanes, at constant ``speed_mps``; ``u0_m`` its arc length at t = 0 from the oncoming stop line ->
-    (x, y, vx, vy, heading) [T] in the junction frame."""
+    ego's lanes, at arc lengths ``arc_m [T]`` from the oncoming stop line and speeds ``speed_mps [T]`` -> (x, y,
+    vx, vy, heading) [T] in the junction frame."""
     j = junction
     start = (j.x1_m, layout.oncoming_lane_offset_m(0))
     end = (j.down_lane_x_m(0), j.y0_m)
-    return _connector_track(start, math.pi, end, u0_m, speed_mps, times)
+    return _connector_track(start, math.pi, end, arc_m, speed_mps)
 
 
 @dataclass(frozen=True)
@@ -286,8 +280,10 @@ def build_junction_map(
         built = []
         curvature = layout.line.curvature_1pm
         for k, (a, b, width) in enumerate(lanes):
-            # On a curved approach a baseline's s-step stretches by (1 - k d) along its parallel.
-            stretch = max(1.0, float(np.max(1.0 - curvature * a[1])))
+            # On a curved approach a baseline's s-step stretches by (1 - k d) along its parallel (lanes along the
+            # ego road only: the cross road's lanes lie beyond the approach's curve, where the road is straight).
+            along_road = a[1] == b[1]
+            stretch = max(1.0, float(np.max(1.0 - curvature * a[1]))) if along_road else 1.0
             base, lane_ring = _straight(a, b, width, sp / stretch)
             built.append(_Lane(f"{name}:{k}", base, lane_ring))
         blocks[name] = (ring, built)

@@ -55,7 +55,12 @@ def turn_path_line(
 ) -> ReferenceLine:
     """The road line up to ``turn_start_s_m``, a 90-degree turn (``side`` +1 left, -1 right) whose parallel at
     ``lane_offset_m`` starts and ends where a quarter circle of radius ``lane_radius_m`` would (with stepped
-    transitions carrying ``transition_share`` of the angle each), then ``exit_m`` straight."""
+    transitions carrying ``transition_share`` of the angle each), then ``exit_m`` straight.
+
+    The transitions are laid out on the lane parallel (the path the ego drives), not on the reference line: a
+    parallel ``d`` inside a reference piece of curvature ``k`` has curvature ``k / (1 - k d)``, so stepping the
+    reference line's curvature would make the lane's core arc far tighter than the design wherever ``|d|`` is
+    large (the curb lane of a wide road turning right)."""
     reference_radius = lane_radius_m + side * lane_offset_m
     if reference_radius <= 0.0:
         raise ValueError(f"turn radius {lane_radius_m} m is too tight for lane offset {lane_offset_m} m")
@@ -64,7 +69,14 @@ def turn_path_line(
     lengths[-1] = turn_start_s_m - road_line.start_s_m[keep - 1]
     curvatures = road_line.curvature_1pm[:keep]
     if transition_share > 0.0:
-        turn_lengths, turn_curvatures = turn_pieces(reference_radius, side, transition_share)
+        lane_lengths, lane_curvatures = turn_pieces(lane_radius_m, side, transition_share)
+        # A lane piece of length l and curvature c lies on a reference piece of curvature c / (1 + c d), length
+        # l (1 + c d).
+        stretch = [1.0 + c * lane_offset_m for c in lane_curvatures]
+        if min(stretch) <= 0.0:
+            raise ValueError(f"turn radius {lane_radius_m} m is too tight for lane offset {lane_offset_m} m")
+        turn_lengths = [length * f for length, f in zip(lane_lengths, stretch)]
+        turn_curvatures = [c / f for c, f in zip(lane_curvatures, stretch)]
     else:
         turn_lengths, turn_curvatures = [reference_radius * math.pi / 2.0], [side / reference_radius]
     return reference_line([*lengths.tolist(), *turn_lengths, exit_m], [*curvatures.tolist(), *turn_curvatures, 0.0])

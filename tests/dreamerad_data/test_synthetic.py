@@ -12,7 +12,8 @@ from dreamerad_data.synthetic import SynthConfig, generate_scene, generate_scene
 from eval.pdm.frames import ego_to_global
 from eval.pdm.inputs import AgentIndex, StateIndex
 
-SEED = 7
+#: Seed 7 lost its one stoppable yellow run when all traffic became IDM-driven (the draws after it moved).
+SEED = 10
 NUM_SCENES = 200
 #: Geometric tolerance for covers/containment tests [m].
 TOL_M = 1e-6
