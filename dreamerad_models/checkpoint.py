@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, TypeVar
 
 import torch
+
+Model = TypeVar("Model", bound=torch.nn.Module)
 
 
 def optimiser_step(optimiser: torch.optim.Optimizer, loss: torch.Tensor) -> float:
@@ -34,3 +36,15 @@ def save_checkpoint(path: str | Path, model: torch.nn.Module, model_config: dict
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
     """The checkpoint dict (weights only, CPU): ``model``, ``model_config``, ``train_config``."""
     return torch.load(path, map_location="cpu", weights_only=True)
+
+
+def load_model(
+    path: str | Path, build: Callable[[dict[str, Any]], Model], weights: str = "model"
+) -> tuple[Model, dict[str, Any]]:
+    """Checkpoint -> (``build(model_config)`` with the ``weights`` entry loaded, in eval mode; its train config)."""
+    state = load_checkpoint(path)
+    if weights not in state:
+        raise ValueError(f"{path}: the checkpoint has no {weights!r} weights")
+    model = build(state["model_config"])
+    model.load_state_dict(state[weights])
+    return model.eval(), state["train_config"]

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from dreamerad_models.checkpoint import load_checkpoint, optimiser_step, save_checkpoint
+from dreamerad_models.checkpoint import load_model, optimiser_step, save_checkpoint
 from dreamerad_data.latents import FRAMES, HISTORY_FRAMES, LatentFrame, latent_writer
 from dreamerad_data.latents.candidates import (
     HUMAN_TRAJECTORY_ID,
@@ -100,10 +100,7 @@ def train_autoencoder(
 
 def load_autoencoder(path: str | Path) -> tuple[Autoencoder, dict[str, Any]]:
     """Checkpoint -> (model in eval mode, its train config dict)."""
-    state = load_checkpoint(path)
-    model = Autoencoder(config_from_dict(state["model_config"]))
-    model.load_state_dict(state["model"])
-    return model.eval(), state["train_config"]
+    return load_model(path, lambda config: Autoencoder(config_from_dict(config)))
 
 
 def _vocabulary_and_labels(

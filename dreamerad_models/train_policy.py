@@ -19,7 +19,7 @@ from dreamerad_data.latents import HISTORY_FRAMES, read_latent_clips
 from dreamerad_data.latents.candidates import CANDIDATE_ID_OFFSET, HUMAN_TRAJECTORY_ID, vocabulary_entry
 from dreamerad_data.shards import read_manifest
 from dreamerad_data.vocab import load_vocabulary
-from dreamerad_models.checkpoint import load_checkpoint, optimiser_step, save_checkpoint
+from dreamerad_models.checkpoint import load_model, optimiser_step, save_checkpoint
 from dreamerad_models.grpo import bc_loss
 from dreamerad_models.imagination import actions_to_poses
 from dreamerad_models.policy import PRESETS, Policy, config_from_dict, config_to_dict
@@ -131,10 +131,7 @@ def save_policy(path: str | Path, model: Policy, train_config: dict[str, Any], v
 
 def load_policy(path: str | Path) -> tuple[Policy, dict[str, Any]]:
     """Checkpoint -> (policy in eval mode, its train config dict incl. ``vocabulary``)."""
-    state = load_checkpoint(path)
-    model = Policy(config_from_dict(state["model_config"]))
-    model.load_state_dict(state["model"])
-    return model.eval(), state["train_config"]
+    return load_model(path, lambda config: Policy(config_from_dict(config)))
 
 
 def train_policy(

@@ -25,7 +25,7 @@ from dreamerad_data.labels.reader import LabelReader, open_label_shards
 from dreamerad_data.labels.schema import METRIC_COLUMNS
 from dreamerad_data.latents import HISTORY_FRAMES, LatentClip, read_latent_clips
 from dreamerad_data.shards import read_manifest
-from dreamerad_models.checkpoint import load_checkpoint, optimiser_step, save_checkpoint
+from dreamerad_models.checkpoint import load_model, optimiser_step, save_checkpoint
 from dreamerad_models.imagination import (
     ROLLOUT_SOURCE,
     FrozenWorldModel,
@@ -246,10 +246,7 @@ def train_reward_model(
 
 def load_reward_model(path: str | Path) -> tuple[RewardModel, dict[str, Any]]:
     """Checkpoint -> (model in eval mode, its train record: config fields, preset, vocabulary, world_model)."""
-    state = load_checkpoint(path)
-    model = RewardModel(config_from_dict(state["model_config"]))
-    model.load_state_dict(state["model"])
-    return model.eval(), state["train_config"]
+    return load_model(path, lambda config: RewardModel(config_from_dict(config)))
 
 
 @torch.no_grad()
