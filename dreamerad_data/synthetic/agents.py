@@ -42,6 +42,7 @@ from dreamerad_data.synthetic.roadside import (
     shoulder_object,
     sidewalk_pedestrian,
 )
+from dreamerad_data.synthetic.spawn_context import SpawnContext
 from dreamerad_data.synthetic.tracks import RoadFrameTracks
 from dreamerad_data.synthetic.traffic import StopLine
 from eval.pdm.inputs import BoolArray, FloatArray, VehicleParameters
@@ -76,8 +77,8 @@ def sample_agents(
     4 s), so every frame of a world (previous, stage 2) keeps the same objects; ``ego_green`` / ``cross_green`` are
     over those world frames.
     """
+    ctx = SpawnContext(rng, layout, ego, config, vehicle, frame_times_s, traffic)
     times = frame_times_s
-    t = times.shape[0]
     ego_half = vehicle.width_m / 2.0 + abs(ego.lateral_offset_m)
     ego_box: Box = (
         ego.s_m - vehicle.rear_length_m,
@@ -116,19 +117,18 @@ def sample_agents(
         return junction_stop_line(layout, junction, ego_axis_open, d, direction)
 
     ego_line = stop_line_at(ego.lane_offset_m, 1.0)
-    ego_lane_drawn = ego_lane_objects(rng, layout, ego, config, vehicle, times, traffic, ego_line)
-    ego_lane = [track for track in ego_lane_drawn if add(track)]
-    add(oncoming_vehicle(rng, layout, ego, config, times, traffic, stop_line_at))
+    ego_lane = [track for track in ego_lane_objects(ctx, ego_line) if add(track)]
+    add(oncoming_vehicle(ctx, stop_line_at))
     parked = rng.random() < config.parked_probability
-    adjacent_vehicles(rng, layout, ego, config, times, traffic, stop_line_at, add)
-    add(cut_in_vehicle(rng, layout, ego, config, vehicle, times, traffic, ego_line, ego_lane), per_frame=True)
-    add(cyclist(rng, layout, ego, config, vehicle, times))
+    adjacent_vehicles(ctx, stop_line_at, add)
+    add(cut_in_vehicle(ctx, ego_line, ego_lane), per_frame=True)
+    add(cyclist(ctx))
     if parked:
-        parked_cars(rng, layout, ego, config, vehicle, times, add)
-    add(pulling_out_vehicle(rng, layout, ego, config, vehicle, times, traffic, stop_line_at))
-    add(crossing_pedestrian(rng, layout, ego, config, vehicle, times), check=False)
-    add(sidewalk_pedestrian(rng, layout, ego, config, times))
-    add(shoulder_object(rng, layout, ego, config, times))
+        parked_cars(ctx, add)
+    add(pulling_out_vehicle(ctx, stop_line_at))
+    add(crossing_pedestrian(ctx), check=False)
+    add(sidewalk_pedestrian(ctx))
+    add(shoulder_object(ctx))
 
     if junction is not None and cross_green is not None and junction_config is not None:
         for track in cross_vehicles(
@@ -136,10 +136,9 @@ def sample_agents(
         ):
             add(track)
         for track in path_crossers(
-            rng, layout, ego, vehicle, junction, ego_green, cross_green, config, junction_config, times, traffic,
-            left_turn_open, ego_axis_open is not None,
+            ctx, junction, ego_green, cross_green, junction_config, left_turn_open, ego_axis_open is not None
         ):
             add(track, per_frame=True)
 
-    add(follower_vehicle(rng, layout, ego, config, vehicle, times, traffic, ego_line, decide))
-    return stack_tracks(placed, t)
+    add(follower_vehicle(ctx, ego_line, decide))
+    return stack_tracks(placed, ctx.num_frames)

@@ -10,13 +10,13 @@ import math
 import numpy as np
 
 from dreamerad_data.synthetic.config import AgentConfig, JunctionConfig, TrafficConfig
-from dreamerad_data.synthetic.ego import EgoStart
 from dreamerad_data.synthetic.junctions import Junction, oncoming_left_track, turning_track
 from dreamerad_data.synthetic.lane_motion import lerp
 from dreamerad_data.synthetic.objects import ObjectTrack, draw_size
 from dreamerad_data.synthetic.roads import RoadLayout
+from dreamerad_data.synthetic.spawn_context import SpawnContext
 from dreamerad_data.synthetic.traffic import LaneGroup, StopLine, rollout
-from eval.pdm.inputs import BoolArray, FloatArray, VehicleParameters
+from eval.pdm.inputs import BoolArray, FloatArray
 
 
 def _single(
@@ -104,17 +104,11 @@ def cross_vehicles(
 
 
 def path_crossers(
-    rng: np.random.Generator,
-    layout: RoadLayout,
-    ego: EgoStart,
-    vehicle: VehicleParameters,
+    ctx: SpawnContext,
     junction: Junction,
     ego_green: BoolArray | None,
     cross_green: BoolArray,
-    config: AgentConfig,
     junction_config: JunctionConfig,
-    times: FloatArray,
-    traffic: TrafficConfig,
     left_turn_open: bool,
     signalised: bool,
 ) -> list[ObjectTrack]:
@@ -122,11 +116,12 @@ def path_crossers(
     permissive green at t = 0, already at or past its stop line, while the ego goes straight or turns right into
     another lane) and a cross-road red-light runner; only where the ego can still stop before the box
     (``crossing_yield_*``). Both are committed: IDM at their speed with no stop line. Fixed number of draws."""
-    c = junction_config
-    u = rng.random(8)
-    size_left, size_run = draw_size(rng, config.vehicle_size_m), draw_size(rng, config.vehicle_size_m)
+    c, layout, ego, times, traffic = junction_config, ctx.layout, ctx.ego, ctx.times_s, ctx.traffic
+    u = ctx.rng.random(8)
+    vehicle_size = ctx.config.vehicle_size_m
+    size_left, size_run = draw_size(ctx.rng, vehicle_size), draw_size(ctx.rng, vehicle_size)
     out: list[ObjectTrack] = []
-    room = junction.x0_m - (ego.s_m + vehicle.front_length_m)
+    room = junction.x0_m - (ego.s_m + ctx.vehicle.front_length_m)
     can_yield = room >= ego.speed_mps**2 / (2.0 * c.crossing_yield_decel_mps2) + c.crossing_yield_spare_m
     green_now = ego_green is not None and bool(ego_green[0])
     apart = junction.ego_turn == "straight" or (junction.ego_turn == "right" and junction.num_down_lanes > 1)

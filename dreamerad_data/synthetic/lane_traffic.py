@@ -1,7 +1,7 @@
 """Traffic on the road's own lanes, all longitudinally IDM-driven (``traffic.py``): the one role ahead in the ego
 lane, oncoming and adjacent-lane vehicles, a vehicle cutting in, a car pulling out of the curb and a follower behind
-the ego. Each function makes a fixed number of draws for a given layout; ``add`` places a track unless it overlaps an
-earlier one (returns whether it did)."""
+the ego. Each function takes the scene's shared inputs (``SpawnContext``) and makes a fixed number of draws for a
+given layout; ``add`` places a track unless it overlaps an earlier one (returns whether it did)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from dreamerad_data.synthetic.config import AgentConfig, TrafficConfig
-from dreamerad_data.synthetic.ego import EgoStart
+from dreamerad_data.synthetic.config import AgentConfig
 from dreamerad_data.synthetic.geometry import curvature_at, s_at_lane_length
 from dreamerad_data.synthetic.lane_motion import (
     lane_back_track,
@@ -22,12 +21,14 @@ from dreamerad_data.synthetic.lane_motion import (
     stopping_gap,
 )
 from dreamerad_data.synthetic.objects import ObjectTrack, draw_size, lane_track, static_track
-from dreamerad_data.synthetic.roads import RoadLayout
+from dreamerad_data.synthetic.spawn_context import SpawnContext
 from dreamerad_data.synthetic.traffic import LaneGroup, SlowDown, StopLine, rollout, smoothstep
-from eval.pdm.inputs import FRAME_INTERVAL_S, FloatArray, VehicleParameters
+from eval.pdm.inputs import FRAME_INTERVAL_S, FloatArray
 
 #: Places a track unless it overlaps an earlier one; returns whether it did.
 AddTrack = Callable[[ObjectTrack], bool]
+#: The junction's stop line on the lane at offset ``d`` [m] driven in ``direction`` (+1 forward), or None.
+StopLineAt = Callable[[float, float], StopLine | None]
 
 
 def static_size(rng: np.random.Generator, kind: str, config: AgentConfig) -> FloatArray:
@@ -41,25 +42,16 @@ def static_size(rng: np.random.Generator, kind: str, config: AgentConfig) -> Flo
     return draw_size(rng, ranges)
 
 
-def ego_lane_objects(
-    rng: np.random.Generator,
-    layout: RoadLayout,
-    ego: EgoStart,
-    config: AgentConfig,
-    vehicle: VehicleParameters,
-    times: FloatArray,
-    traffic: TrafficConfig,
-    stop_line: StopLine | None,
-) -> list[ObjectTrack]:
+def ego_lane_objects(ctx: SpawnContext, stop_line: StopLine | None) -> list[ObjectTrack]:
     """The one role ahead in the ego lane (or none). Leads are IDM-driven: a constant lead at its desired speed, a
     braking lead that from its brake start aims at a lowered desired speed (a standstill on
     ``lead_brake_stop_probability`` of them) braking at its drawn deceleration, a queueing lead that closes up on a
     stopped vehicle."""
+    rng, layout, ego, config = ctx.rng, ctx.layout, ctx.ego, ctx.config
     weights = np.asarray(config.ego_lane_role_weights, dtype=np.float64)
     role = config.ego_lane_roles[int(rng.choice(len(weights), p=weights / weights.sum()))]
     v = ego.speed_mps
-    front, d = vehicle.front_length_m, ego.lane_offset_m
-    t = times.shape[0]
+    front, d = ctx.vehicle.front_length_m, ego.lane_offset_m
     if role in ("lead_const", "lead_braking"):
         size = draw_size(rng, config.vehicle_size_m)
         u0 = float(rng.uniform(*config.lead_speed_mps))
@@ -79,16 +71,16 @@ def ego_lane_objects(
         s0 = s_ahead(layout, ego, front, gap, size[0] / 2.0)
         group = LaneGroup(stop_line=stop_line)
         group.add(lane_q(layout, s0, d, 1.0), u0, u0, float(size[0]), slow_down=slow)
-        s, ds_dt = lane_rollout(layout, d, 1.0, group, times, traffic)[0]
+        s, ds_dt = lane_rollout(layout, d, 1.0, group, ctx.times_s, ctx.traffic)[0]
         return [lane_track(s, d, ds_dt, size, 0.0, role)]
     if role == "stopped_vehicle":
         size = draw_size(rng, config.vehicle_size_m)
         gap = max(float(rng.uniform(*config.stopped_gap_m)), stopping_gap(v, config))
         queue_u, lead_size = rng.random(2), draw_size(rng, config.vehicle_size_m)
         s_stop = s_ahead(layout, ego, front, gap, size[0] / 2.0)
-        out = [static_track(s_stop, d, 0.0, size, "VEHICLE", role, t)]
+        out = [static_track(s_stop, d, 0.0, size, "VEHICLE", role, ctx.num_frames)]
         # Sometimes a lead between the ego and the stopped vehicle closes up on it (and stops behind it).
-        room = gap - lead_size[0] - traffic.idm_min_gap_m - stopping_gap(v, config)
+        room = gap - lead_size[0] - ctx.traffic.idm_min_gap_m - stopping_gap(v, config)
         if queue_u[0] < config.lead_queue_probability and room > 0.0:
             lead_gap = stopping_gap(v, config) + 0.5 * room
             # It can stop behind the stopped vehicle at the placement deceleration.
@@ -100,7 +92,7 @@ def ego_lane_objects(
             group = LaneGroup(stop_line=stop_line)
             group.add(lane_q(layout, s0, d, 1.0), u0, u0, float(lead_size[0]))
             group.obstacle_back_m.append(lane_q(layout, s_stop, d, 1.0) - size[0] / 2.0)
-            s, ds_dt = lane_rollout(layout, d, 1.0, group, times, traffic)[0]
+            s, ds_dt = lane_rollout(layout, d, 1.0, group, ctx.times_s, ctx.traffic)[0]
             out.append(lane_track(s, d, ds_dt, lead_size, 0.0, "lead_queueing"))
         return out
     if role == "static_in_lane":
@@ -117,45 +109,30 @@ def ego_lane_objects(
             size = static_size(rng, kind, config)
             rel = float(rng.uniform(-math.pi, math.pi)) if kind == "TRAFFIC_CONE" else 0.0
             s = s_ahead(layout, ego, front, gap + c * config.static_cone_spacing_m, size[0] / 2.0)
-            out.append(static_track(s, d + lateral, rel, size, kind, role, t))
+            out.append(static_track(s, d + lateral, rel, size, kind, role, ctx.num_frames))
         return out
     return []
 
 
-def oncoming_vehicle(
-    rng: np.random.Generator,
-    layout: RoadLayout,
-    ego: EgoStart,
-    config: AgentConfig,
-    times: FloatArray,
-    traffic: TrafficConfig,
-    stop_line_at: Callable[[float, float], StopLine | None],
-) -> ObjectTrack | None:
+def oncoming_vehicle(ctx: SpawnContext, stop_line_at: StopLineAt) -> ObjectTrack | None:
     """An IDM vehicle in an oncoming lane (stopping at its own stop line), or None."""
+    rng, layout, config = ctx.rng, ctx.layout, ctx.config
     if not layout.num_oncoming_lanes or rng.random() >= config.oncoming_probability:
         return None
     lane = int(rng.integers(layout.num_oncoming_lanes))
     size = draw_size(rng, config.vehicle_size_m)
-    s0 = ego.s_m + float(rng.uniform(*config.oncoming_ahead_m))
+    s0 = ctx.ego.s_m + float(rng.uniform(*config.oncoming_ahead_m))
     d = layout.oncoming_lane_offset_m(lane)
     u = float(rng.uniform(*config.oncoming_speed_mps))
     group = LaneGroup(stop_line=stop_line_at(d, -1.0))
     group.add(lane_q(layout, s0, d, -1.0), u, u, float(size[0]))
-    s, ds_dt = lane_rollout(layout, d, -1.0, group, times, traffic)[0]
+    s, ds_dt = lane_rollout(layout, d, -1.0, group, ctx.times_s, ctx.traffic)[0]
     return lane_track(s, d, ds_dt, size, math.pi, "oncoming")
 
 
-def adjacent_vehicles(
-    rng: np.random.Generator,
-    layout: RoadLayout,
-    ego: EgoStart,
-    config: AgentConfig,
-    times: FloatArray,
-    traffic: TrafficConfig,
-    stop_line_at: Callable[[float, float], StopLine | None],
-    add: AddTrack,
-) -> None:
+def adjacent_vehicles(ctx: SpawnContext, stop_line_at: StopLineAt, add: AddTrack) -> None:
     """An IDM vehicle in another forward lane, sometimes behind a slower one it closes up on (placed first)."""
+    rng, layout, ego, config = ctx.rng, ctx.layout, ctx.ego, ctx.config
     if layout.num_forward_lanes <= 1 or rng.random() >= config.adjacent_lane_probability:
         return
     v = ego.speed_mps
@@ -176,30 +153,23 @@ def adjacent_vehicles(
         head_u = max(
             u * lerp(config.adjacent_queue_speed_factor, float(queue_u[2])), config.adjacent_min_speed_mps / 2.0
         )
-        need = (u * u - head_u * head_u) / (2.0 * config.placement_decel_mps2) + traffic.idm_min_gap_m
+        need = (u * u - head_u * head_u) / (2.0 * config.placement_decel_mps2) + ctx.traffic.idm_min_gap_m
         gap = max(lerp(config.adjacent_queue_gap_m, float(queue_u[1])), need) + (size[0] + head_size[0]) / 2.0
         group.add(lane_q(layout, s0, d, 1.0) + gap, head_u, head_u, float(head_size[0]))
-        s_h, ds_h = lane_rollout(layout, d, 1.0, group, times, traffic)[1]
+        s_h, ds_h = lane_rollout(layout, d, 1.0, group, ctx.times_s, ctx.traffic)[1]
         if not add(lane_track(s_h, d, ds_h, head_size, 0.0, "adjacent_queue")):
             group = LaneGroup(stop_line=line)  # the head did not fit: the adjacent vehicle drives alone
             group.add(lane_q(layout, s0, d, 1.0), u, u, float(size[0]))
-    s_a, ds_a = lane_rollout(layout, d, 1.0, group, times, traffic)[0]
+    s_a, ds_a = lane_rollout(layout, d, 1.0, group, ctx.times_s, ctx.traffic)[0]
     add(lane_track(s_a, d, ds_a, size, 0.0, "adjacent_lane"))
 
 
 def cut_in_vehicle(
-    rng: np.random.Generator,
-    layout: RoadLayout,
-    ego: EgoStart,
-    config: AgentConfig,
-    vehicle: VehicleParameters,
-    times: FloatArray,
-    traffic: TrafficConfig,
-    stop_line: StopLine | None,
-    leaders: list[ObjectTrack],
+    ctx: SpawnContext, stop_line: StopLine | None, leaders: list[ObjectTrack]
 ) -> ObjectTrack | None:
     """A vehicle ahead in a neighbour lane that moves into the ego lane over ``cut_in_duration_s`` (a smoothstep in
     time), longitudinally by IDM along the ego lane behind ``leaders`` (the ego lane's objects) and its stop line."""
+    rng, layout, ego, config, times = ctx.rng, ctx.layout, ctx.ego, ctx.config, ctx.times_s
     if layout.num_forward_lanes <= 1 or rng.random() >= config.cut_in_probability:
         return None
     v = ego.speed_mps
@@ -208,7 +178,7 @@ def cut_in_vehicle(
     size = draw_size(rng, config.vehicle_size_m)
     u = max(v, config.adjacent_min_speed_mps) * float(rng.uniform(*config.cut_in_speed_factor))
     gap = max(float(rng.uniform(*config.cut_in_gap_m)), config.placement_spare_gap_m + max(0.0, v - u) * 3.0)
-    s0 = s_ahead(layout, ego, vehicle.front_length_m, gap, size[0] / 2.0)
+    s0 = s_ahead(layout, ego, ctx.vehicle.front_length_m, gap, size[0] / 2.0)
     d_from, d_to = layout.forward_lane_offset_m(lane), ego.lane_offset_m
     start = float(rng.uniform(*config.cut_in_start_s))
     shape, slope = smoothstep((times - start) / config.cut_in_duration_s)
@@ -216,7 +186,7 @@ def cut_in_vehicle(
     dd = (d_to - d_from) * slope / config.cut_in_duration_s
     group = LaneGroup(stop_line=stop_line, lead_tracks=[lane_back_track(layout, tr, d_to) for tr in leaders])
     group.add(lane_q(layout, s0, d_to, 1.0), u, u, float(size[0]))
-    q, speed = rollout(group, times, traffic)
+    q, speed = rollout(group, times, ctx.traffic)
     if not braked_in_time(q[0], speed[0], config):
         return None  # it would cut in too close behind the ego lane's objects to stop for them
     s = s_at_lane_length(layout.line, q[0], d_to)
@@ -231,18 +201,10 @@ def braked_in_time(q: FloatArray, speed: FloatArray, config: AgentConfig) -> boo
     return bool(np.all(np.abs(moved - expected) <= config.kinematic_tolerance_m))
 
 
-def pulling_out_vehicle(
-    rng: np.random.Generator,
-    layout: RoadLayout,
-    ego: EgoStart,
-    config: AgentConfig,
-    vehicle: VehicleParameters,
-    times: FloatArray,
-    traffic: TrafficConfig,
-    stop_line_at: Callable[[float, float], StopLine | None],
-) -> ObjectTrack | None:
+def pulling_out_vehicle(ctx: SpawnContext, stop_line_at: StopLineAt) -> ObjectTrack | None:
     """A car parked at the curb that starts by IDM and pulls into the curb lane over ``pull_out_merge_m`` of road,
     its heading following its path; five draws, or None."""
+    rng, layout, ego, config = ctx.rng, ctx.layout, ctx.ego, ctx.config
     pull_u = rng.random(5)
     if pull_u[0] >= config.pull_out_probability:
         return None
@@ -253,13 +215,13 @@ def pulling_out_vehicle(
     gap = lerp(config.pull_out_ahead_m, float(pull_u[1]))
     if ego.lane_index == curb:
         gap = max(gap, stopping_gap(ego.speed_mps, config) + size[0])
-    s0 = s_ahead(layout, ego, vehicle.front_length_m, gap, size[0] / 2.0)
+    s0 = s_ahead(layout, ego, ctx.vehicle.front_length_m, gap, size[0] / 2.0)
     start = lerp(config.pull_out_start_s, float(pull_u[2]))
     merge = lerp(config.pull_out_merge_m, float(pull_u[4]))
     group = LaneGroup(stop_line=stop_line_at(d_lane, 1.0))
     q0 = lane_q(layout, s0, d_lane, 1.0)
     group.add(q0, 0.0, lerp(config.pull_out_target_speed_mps, float(pull_u[3])), float(size[0]), start)
-    q, speed = rollout(group, times, traffic)
+    q, speed = rollout(group, ctx.times_s, ctx.traffic)
     shape, slope = smoothstep((q[0] - q0) / merge)
     d = d_park + (d_lane - d_park) * shape
     lateral_slope = (d_lane - d_park) * slope / merge
@@ -269,15 +231,7 @@ def pulling_out_vehicle(
 
 
 def follower_vehicle(
-    rng: np.random.Generator,
-    layout: RoadLayout,
-    ego: EgoStart,
-    config: AgentConfig,
-    vehicle: VehicleParameters,
-    times: FloatArray,
-    traffic: TrafficConfig,
-    stop_line: StopLine | None,
-    decide: np.ndarray | slice,
+    ctx: SpawnContext, stop_line: StopLine | None, decide: np.ndarray | slice
 ) -> ObjectTrack | None:
     """An IDM vehicle behind the ego in its lane, or None; four draws. Traffic does not react to the ego's future,
     so the follower treats the ego's t = 0 box (less ``follower_spare_m``) as standing: the human never reverses,
@@ -285,18 +239,19 @@ def follower_vehicle(
     ``follower_free_s`` of driving behind that box, and is dropped if it would brake harder than
     ``follower_max_decel_mps2`` on the ``decide`` frames (a follower closing up behind a slow or standing ego, as in
     a queue, stays; one that would have to stop behind a moving ego's start does not)."""
-    u = rng.random(3)
-    size = draw_size(rng, config.vehicle_size_m)
+    layout, ego, config, traffic = ctx.layout, ctx.ego, ctx.config, ctx.traffic
+    u = ctx.rng.random(3)
+    size = draw_size(ctx.rng, config.vehicle_size_m)
     if u[0] >= config.follower_probability:
         return None
     d = ego.lane_offset_m
-    ego_back = ego.lane_position_m(layout) - vehicle.rear_length_m - config.follower_spare_m
+    ego_back = ego.lane_position_m(layout) - ctx.vehicle.rear_length_m - config.follower_spare_m
     speed = ego.speed_mps * lerp(config.follower_speed_factor, float(u[2]))
     desired_gap = traffic.idm_min_gap_m + traffic.idm_headway_s * speed
     gap = max(lerp(config.follower_gap_m, float(u[1])), speed * config.follower_free_s + desired_gap)
     group = LaneGroup(stop_line=stop_line, obstacle_back_m=[ego_back])
     group.add(ego_back - gap - size[0] / 2.0, speed, max(speed, config.adjacent_min_speed_mps), float(size[0]))
-    q, v = rollout(group, times, traffic)
+    q, v = rollout(group, ctx.times_s, traffic)
     q_seen, v_seen = q[0][decide], v[0][decide]
     if not braked_in_time(q_seen, v_seen, config):
         return None
