@@ -144,15 +144,16 @@ def scale_name(scale: float) -> str:
 
 
 def grpo_runs(cfg: GrpoConfig) -> dict[str, tuple[float | None, GrpoConfig]]:
-    """Policy name -> (AD-RM data scale, None for oracle rewards; GRPO config)."""
+    """Policy name -> (AD-RM data scale, None for oracle rewards; GRPO config). Gaussian exploration runs last: its
+    samples are no vocabulary entries, so every one is imagined afresh (no rollout cache) and it is the slowest."""
     return {
         "GRPO": (1.0, cfg),
-        "GRPO gaussian": (1.0, dataclasses.replace(cfg, exploration="gaussian")),
+        "GRPO oracle": (None, cfg),
         "GRPO 4 s reward": (1.0, dataclasses.replace(cfg, reward=RewardConfig(final_only=True))),
         "GRPO AD-RM 40 %": (0.4, cfg),
         "GRPO AD-RM 20 %": (0.2, cfg),
-        "GRPO oracle": (None, cfg),
         "GRPO KL 1": (1.0, dataclasses.replace(cfg, loss=dataclasses.replace(cfg.loss, kl_weight=1.0))),
+        "GRPO gaussian": (1.0, dataclasses.replace(cfg, exploration="gaussian")),
     }
 
 
