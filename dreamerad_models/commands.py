@@ -17,10 +17,6 @@ from dreamerad_models.train_world_model import WorldModelTrainConfig, train_worl
 _PATH = click.Path(path_type=Path)
 
 
-#: Defaults of ``dreamerad train autoencoder``.
-_AE = AutoencoderTrainConfig()
-
-
 @click.group("train")
 def train() -> None:
     """Train the BEV autoencoder, the shortcut-forcing world model, the AD-RM reward model, the SFT policy and GRPO."""
@@ -30,13 +26,13 @@ def train() -> None:
 @click.option("--scenes", type=_PATH, required=True, help="Scene shard directory.")
 @click.option("--out", type=_PATH, required=True, help="Checkpoint file (.pt).")
 @click.option("--preset", type=click.Choice(sorted(autoencoder.PRESETS)), default="tiny", show_default=True)
-@click.option("--steps", type=int, default=_AE.steps, show_default=True)
-@click.option("--batch-size", type=int, default=_AE.batch_size, show_default=True)
-@click.option("--lr", "learning_rate", type=float, default=_AE.learning_rate, show_default=True)
-@click.option("--m-per-px", type=float, default=_AE.m_per_px, show_default=True, help="Raster ground resolution.")
-@click.option("--positive-weight", type=float, nargs=6, default=_AE.positive_weight, show_default=True,
+@click.option("--steps", type=int, default=AutoencoderTrainConfig.steps, show_default=True)
+@click.option("--batch-size", type=int, default=AutoencoderTrainConfig.batch_size, show_default=True)
+@click.option("--lr", "learning_rate", type=float, default=AutoencoderTrainConfig.learning_rate, show_default=True)
+@click.option("--m-per-px", type=float, default=AutoencoderTrainConfig.m_per_px, show_default=True, help="Raster ground resolution.")
+@click.option("--positive-weight", type=float, nargs=6, default=AutoencoderTrainConfig.positive_weight, show_default=True,
               help="Loss weight of an occupied pixel per channel: drivable, lanes, route, red lights, agents, ego.")
-@click.option("--seed", type=int, default=_AE.seed, show_default=True)
+@click.option("--seed", type=int, default=AutoencoderTrainConfig.seed, show_default=True)
 def train_autoencoder_command(
     scenes: Path, out: Path, preset: str, steps: int, batch_size: int, learning_rate: float, m_per_px: float,
     positive_weight: tuple[float, ...], seed: int,
