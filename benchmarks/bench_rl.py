@@ -2,15 +2,17 @@
 
 Usage: python benchmarks/bench_rl.py [--quick] [--seeds 0 1 2] [--out DIR] [--workers N]
 
-Data (built once): train / val / test scene splits, a k-means vocabulary of a pool of human futures, labels with
-the paper's filter (K candidates per scene), the BEV autoencoder, latent shards (train and val with a clip per
-candidate, test human clips only). Per seed: SF-WM, AD-RM on 100 / 40 / 20 % of the train scenes, the SFT policy,
-then GRPO runs — vocabulary sampling + dense AD-RM reward (the paper's setting), Gaussian perturbation instead of
-vocabulary sampling, the 4 s reward only, AD-RM trained on 40 % and 20 %, oracle rewards from the true labels,
-and a KL weight of 1 instead of 0.04 (a trust-region check).
-Every policy writes a submission for the test split, scored by eval.leaderboard (eval.pdm, human filter on).
-Prints per seed and as mean +- sample std over seeds: EPDMS and NC, DAC, TTC (%) per policy, AD-RM AUC at 4 s
-per dimension (val split), and wall times. ``--quick`` is a one-minute smoke configuration (one seed).
+Data (built once): train / val / test scene splits and a larger policy split (its first rows are the train split),
+a k-means vocabulary of a pool of human futures, labels with the paper's filter (K candidates per scene), the BEV
+autoencoder, latent shards (train and val with a clip per candidate; policy and test human clips only). Per seed:
+SF-WM and AD-RM on 100 / 40 / 20 % of the train scenes; the SFT policy on the policy split; then GRPO runs on the
+policy split — vocabulary sampling + dense AD-RM reward with the paper's unit KL weight (the paper's setting),
+Gaussian perturbation instead of vocabulary sampling, the 4 s reward only, AD-RM trained on 40 % and 20 %, oracle
+rewards from the true labels, and Flow-GRPO's KL weight of 0.04 instead of 1.
+Every policy writes a submission for the test split, scored by eval.leaderboard (eval.pdm, human filter on); SFT,
+GRPO and oracle GRPO are also scored on seen scenes (the first rows of the train split) to separate fitting from
+generalising. Prints per seed and as mean +- sample std over seeds: EPDMS and NC, DAC, TTC, EP (%) per policy,
+AD-RM AUC at 4 s per dimension (val split), and wall times. ``--quick`` is a one-minute smoke configuration.
 """
 
 from __future__ import annotations
@@ -47,6 +49,8 @@ from dreamerad_models.train_world_model import WorldModelTrainConfig, train_worl
 
 #: Table columns (EPDMS view names) shown per policy.
 COLUMNS: tuple[str, ...] = ("EPDMS", "NC", "DAC", "TTC", "EP")
+#: Policies also scored on seen scenes (fitting vs generalising).
+SEEN_POLICIES: tuple[str, ...] = ("SFT", "GRPO", "GRPO oracle")
 #: AD-RM data scales of the paper's Table 5 ablation.
 DATA_SCALES: tuple[float, ...] = (1.0, 0.4, 0.2)
 
@@ -56,7 +60,9 @@ class BenchConfig:
     """Sizes of one benchmark run (scenes per split, vocabulary, candidates, training steps)."""
 
     vocab_pool_scenes: int = 1024
-    train_scenes: int = 240
+    train_scenes: int = 240  # world model and AD-RM (labels and a latent clip per candidate)
+    policy_scenes: int = 960  # SFT and GRPO (labels, human clips); the first train_scenes rows are the train split
+    seen_scenes: int = 120  # first rows of the train split, scored for SFT, GRPO and oracle GRPO
     val_scenes: int = 32
     test_scenes: int = 120
     vocab_size: int = 256
@@ -65,19 +71,19 @@ class BenchConfig:
     world_model_flow_steps: int = 150
     world_model_shortcut_steps: int = 50
     reward_steps: int = 300
-    sft_steps: int = 400
+    sft_steps: int = 800
     grpo: GrpoConfig = GrpoConfig(iterations=100, scenes_per_iteration=16)
 
     def data_record(self) -> str:
         """JSON of the fields the data stage depends on (data of an equal record is reused)."""
-        fields = ("vocab_pool_scenes", "train_scenes", "val_scenes", "test_scenes", "vocab_size", "candidates",
-                  "autoencoder_steps")
+        fields = ("vocab_pool_scenes", "train_scenes", "policy_scenes", "seen_scenes", "val_scenes", "test_scenes",
+                  "vocab_size", "candidates", "autoencoder_steps")
         return json.dumps({f: getattr(self, f) for f in fields}, sort_keys=True)
 
 
 #: Smoke configuration: every stage runs, in about a minute.
 QUICK = BenchConfig(
-    vocab_pool_scenes=128, train_scenes=32, val_scenes=8, test_scenes=8, vocab_size=32, candidates=6, autoencoder_steps=5,
+    vocab_pool_scenes=128, train_scenes=32, policy_scenes=48, seen_scenes=8, val_scenes=8, test_scenes=8, vocab_size=32, candidates=6, autoencoder_steps=5,
     world_model_flow_steps=4, world_model_shortcut_steps=0, reward_steps=10, sft_steps=30,
     grpo=GrpoConfig(iterations=3, scenes_per_iteration=8, sampling=SamplingConfig(g1=2, g2=2)),
 )
@@ -106,9 +112,11 @@ def build_data(root: Path, cfg: BenchConfig, workers: int, times: dict[str, floa
     start = time.perf_counter()
     for split, n, seed in (("train", cfg.train_scenes, 0), ("val", cfg.val_scenes, 1), ("test", cfg.test_scenes, 2)):
         synth(n, seed, split, root / f"{split}_scenes", shard_size=max(n, 1), progress=False)
-    # synth row r depends on (seed, r) only, so the first n rows of the train split are its n-scene subset.
-    for scale in DATA_SCALES[1:]:
-        synth(int(scale * cfg.train_scenes), 0, "train", root / f"{scale_name(scale)}_scenes", progress=False)
+    # synth row r depends on (seed, r) only, so the first n rows of the train split are its n-scene subset, and the
+    # policy split (same seed, more rows) contains the train split.
+    for name, n in [(scale_name(s), int(s * cfg.train_scenes)) for s in DATA_SCALES[1:]] + [
+            ("policy", cfg.policy_scenes), ("seen", cfg.seen_scenes)]:
+        synth(n, 0, "train", root / f"{name}_scenes", shard_size=max(n, 1), progress=False)
     timed(times, "scenes", start)
     start = time.perf_counter()
     # The vocabulary clusters a larger pool of human futures (the paper: 8192 entries from navtrain), so that the
@@ -118,7 +126,7 @@ def build_data(root: Path, cfg: BenchConfig, workers: int, times: dict[str, floa
     vocabulary = build_vocabulary(training_futures(root / "vocab_scenes"), KMeansConfig(k=cfg.vocab_size, seed=0))
     save_vocabulary(root / "vocab.npy", vocabulary)
     labels = LabelConfig(filter=FilterConfig(k=cfg.candidates))
-    for name in ["train", "val"] + [scale_name(s) for s in DATA_SCALES[1:]]:
+    for name in ["train", "val", "policy"] + [scale_name(s) for s in DATA_SCALES[1:]]:
         run_labels(root / f"{name}_scenes", vocabulary, root / f"{name}_labels", config=labels,
                    workers=0 if workers <= 1 else workers)
     timed(times, "labels", start)
@@ -130,7 +138,8 @@ def build_data(root: Path, cfg: BenchConfig, workers: int, times: dict[str, floa
     for split in ("train", "val"):
         encode_latents(root / f"{split}_scenes", root / "ae.pt", root / f"{split}_latents", 1 << 16,
                        root / "vocab.npy", root / f"{split}_labels")
-    encode_latents(root / "test_scenes", root / "ae.pt", root / "test_latents", 1 << 16)
+    for split in ("policy", "test"):
+        encode_latents(root / f"{split}_scenes", root / "ae.pt", root / f"{split}_latents", 1 << 16)
     for scale in DATA_SCALES[1:]:
         name = scale_name(scale)
         tokens = {s["token"] for s in LabelReader(root / f"{name}_labels", shuffle=False)}
@@ -146,13 +155,14 @@ def scale_name(scale: float) -> str:
 def grpo_runs(cfg: GrpoConfig) -> dict[str, tuple[float | None, GrpoConfig]]:
     """Policy name -> (AD-RM data scale, None for oracle rewards; GRPO config). Gaussian exploration runs last: its
     samples are no vocabulary entries, so every one is imagined afresh (no rollout cache) and it is the slowest."""
+    flow_grpo_kl = dataclasses.replace(cfg.loss, kl_weight=0.04)
     return {
         "GRPO": (1.0, cfg),
         "GRPO oracle": (None, cfg),
         "GRPO 4 s reward": (1.0, dataclasses.replace(cfg, reward=RewardConfig(final_only=True))),
         "GRPO AD-RM 40 %": (0.4, cfg),
         "GRPO AD-RM 20 %": (0.2, cfg),
-        "GRPO KL 1": (1.0, dataclasses.replace(cfg, loss=dataclasses.replace(cfg.loss, kl_weight=1.0))),
+        "GRPO KL 0.04": (1.0, dataclasses.replace(cfg, loss=flow_grpo_kl)),
         "GRPO gaussian": (1.0, dataclasses.replace(cfg, exploration="gaussian")),
     }
 
@@ -193,7 +203,7 @@ def run_seed(root: Path, out: Path, cfg: BenchConfig, seed: int, times: dict[str
     start = time.perf_counter()
     sft = out / "sft.pt"
     if missing(sft):
-        train_policy(root / "train_latents", root / "vocab.npy", sft, "tiny",
+        train_policy(root / "policy_latents", root / "vocab.npy", sft, "tiny",
                      SftConfig(steps=cfg.sft_steps, batch_size=32, seed=seed))
     timed(times, "sft", start)
     policies = {"SFT": sft}
@@ -202,7 +212,7 @@ def run_seed(root: Path, out: Path, cfg: BenchConfig, seed: int, times: dict[str
         reward_model = None if scale is None else reward_models[scale]
         policies[name] = out / f"{name.replace(' ', '_').replace('%', 'pct')}.pt"
         if missing(policies[name]):
-            train_grpo(root / "train_labels", root / "train_latents", root / "vocab.npy", sft, policies[name], wm,
+            train_grpo(root / "policy_labels", root / "policy_latents", root / "vocab.npy", sft, policies[name], wm,
                        reward_model, "tiny", grpo)
         timed(times, "grpo", start)
     start = time.perf_counter()
@@ -211,8 +221,13 @@ def run_seed(root: Path, out: Path, cfg: BenchConfig, seed: int, times: dict[str
         result = evaluate_policy(checkpoint, root / "test_scenes", root / "test_latents", out / "eval",
                                  name.replace(" ", "_").replace("%", "pct")).result  # in process: no pool start-up
         columns[name] = {c: 100 * float(result.summary.columns[c]) for c in COLUMNS}
+    seen = {}
+    for name in SEEN_POLICIES:
+        result = evaluate_policy(policies[name], root / "seen_scenes", root / "policy_latents", out / "eval_seen",
+                                 name.replace(" ", "_")).result
+        seen[name] = {c: 100 * float(result.summary.columns[c]) for c in COLUMNS}
     timed(times, "evaluate", start)
-    result = {"policies": columns, "auc_4s": [float(a) for a in auc], "ranking": evaluation.ranking}
+    result = {"policies": columns, "seen": seen, "auc_4s": [float(a) for a in auc], "ranking": evaluation.ranking}
     (out / "result.json").write_text(json.dumps(result, indent=2))
     return result
 
@@ -236,6 +251,14 @@ def report(results: dict[int, dict[str, object]]) -> str:
         cells = [mean_spread(p[c] for p in per) for c in COLUMNS]
         lines.append(f"| {name} | " + " | ".join(cells) + " | " + " / ".join(f"{p['EPDMS']:.1f}" for p in per)
                      + f" | {delta} |")
+    if all("seen" in results[s] for s in seeds):
+        lines += ["", f"## Seen scenes (first rows of the train split), EPDMS and sub-scores [%], seeds {seeds}", "",
+                  "| policy | " + " | ".join(COLUMNS) + " | dEPDMS vs SFT |", "|---|" + "---:|" * (len(COLUMNS) + 1)]
+        for name in results[seeds[0]]["seen"]:  # type: ignore[union-attr]
+            per = [results[s]["seen"][name] for s in seeds]  # type: ignore[index]
+            sft = [results[s]["seen"]["SFT"]["EPDMS"] for s in seeds]  # type: ignore[index]
+            lines.append(f"| {name} | " + " | ".join(mean_spread(p[c] for p in per) for c in COLUMNS)
+                         + f" | {mean_spread(p['EPDMS'] - b for p, b in zip(per, sft))} |")
     dims = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc")
     lines += ["", "## AD-RM AUC at 4 s (val split, 100 % data)", "", "| " + " | ".join(dims) + " |", "|" + "---:|" * 8]
     aucs = np.array([results[s]["auc_4s"] for s in seeds], dtype=np.float64)  # type: ignore[misc]
@@ -280,7 +303,8 @@ def main() -> None:
         results = {seed: run_seed(data, root / f"seed{seed}", cfg, seed, times, args.resume) for seed in seeds}
         text = report(results)
         total = time.perf_counter() - started
-    print(f"# bench_rl ({'quick' if args.quick else 'full'}): {cfg.train_scenes} train / {cfg.val_scenes} val / "
+    print(f"# bench_rl ({'quick' if args.quick else 'full'}): {cfg.train_scenes} train / {cfg.policy_scenes} policy / "
+          f"{cfg.val_scenes} val / "
           f"{cfg.test_scenes} test scenes, vocabulary {cfg.vocab_size}, K = {cfg.candidates}, G = "
           f"{cfg.grpo.sampling.group_size}, {cfg.grpo.iterations} GRPO iterations x {cfg.grpo.scenes_per_iteration} scenes")
     print()

@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 
 from dreamerad_models import policy
-from dreamerad_models.grpo import RewardConfig, SamplingConfig
+from dreamerad_models.grpo import LossConfig, RewardConfig, SamplingConfig
 from dreamerad_models.policy_submission import epdms_table, evaluate_policy
 from dreamerad_models.train_grpo import EXPLORATIONS, GrpoConfig, train_grpo
 from dreamerad_models.train_policy import SftConfig, train_policy
@@ -63,16 +63,22 @@ def sft_command(
 @click.option("--g2", type=int, default=SamplingConfig.g2, show_default=True, help="Nearest candidates added.")
 @click.option("--temperature", type=float, default=SamplingConfig.temperature, show_default=True)
 @click.option("--final-only", is_flag=True, help="Reward the 4 s step only (ablation of the dense reward).")
+@click.option("--kl-weight", type=float, default=LossConfig.kl_weight, show_default=True,
+              help="Weight of L_kl to the SFT policy (the paper sums the terms: 1; Flow-GRPO: 0.04).")
+@click.option("--bc-weight", type=float, default=LossConfig.bc_weight, show_default=True,
+              help="Weight of L_bc, the L1 to the human future.")
 @click.option("--workers", type=int, default=1, show_default=True, help="Scoring processes of the evaluation.")
 @click.option("--seed", type=int, default=0, show_default=True)
 def grpo_command(
     labels: Path, latents: Path, vocab: Path, sft: Path, world_model: Path | None, reward_model: Path | None,
     oracle: bool, out: Path, test_scenes: Path, test_latents: Path, eval_out: Path | None, preset: str,
     iterations: int, scenes_per_iteration: int, updates: int, learning_rate: float, exploration: str, g1: int,
-    g2: int, temperature: float, final_only: bool, workers: int, seed: int,
+    g2: int, temperature: float, final_only: bool, kl_weight: float, bc_weight: float, workers: int, seed: int,
 ) -> None:
     """GRPO with vocabulary sampling in the frozen world model, from the SFT policy; then score both policies on
     --test-scenes and print their EPDMS tables."""
+    if kl_weight < 0 or bc_weight < 0:
+        raise click.UsageError(f"--kl-weight and --bc-weight must be >= 0, got {kl_weight}, {bc_weight}")
     if oracle == (reward_model is not None):
         raise click.UsageError("give exactly one of --reward-model and --oracle")
     if reward_model is not None and world_model is None:
@@ -82,6 +88,7 @@ def grpo_command(
         learning_rate=learning_rate, exploration=exploration, seed=seed,
         sampling=dataclasses.replace(SamplingConfig(), g1=g1, g2=g2, temperature=temperature),
         reward=RewardConfig(final_only=final_only),
+        loss=dataclasses.replace(LossConfig(), kl_weight=kl_weight, bc_weight=bc_weight),
     )
     run = train_grpo(labels, latents, vocab, sft, out, world_model, reward_model, preset, config)
     click.echo(f"{run.checkpoint}: mean r_final {run.rewards[0]:.4f} -> {run.rewards[-1]:.4f} over {len(run.rewards)} "

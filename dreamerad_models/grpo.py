@@ -91,14 +91,15 @@ class RewardConfig:
 
 @dataclass(frozen=True)
 class LossConfig:
-    """Policy objective: clip 0.2 (ReCogDrive), BC weight 1 (the paper's L_total sums the terms), KL weight 0.04
-    (Flow-GRPO's beta); ``max_log_ratio`` bounds log rho before exp (a numerical guard: far candidates have huge
-    Mahalanobis distances, so one update can move log pi by hundreds)."""
+    """Policy objective: clip 0.2 (ReCogDrive); BC and KL weights 1, as the paper's L_total = L_actor + L_bc + L_kl
+    sums the terms unweighted (Flow-GRPO's beta 0.04 is the ablation); ``max_log_ratio`` bounds log rho before exp
+    (a numerical guard: far candidates have huge Mahalanobis distances, so one update can move log pi by
+    hundreds)."""
 
     clip: float = 0.2
     max_log_ratio: float = 20.0
     bc_weight: float = 1.0
-    kl_weight: float = 0.04
+    kl_weight: float = 1.0
 
 
 @dataclass(frozen=True)
