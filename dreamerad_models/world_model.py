@@ -101,10 +101,18 @@ class SpaceTimeBlock(nn.Module):
         self.space_attn = Attention(d, config.heads)
         self.mlp = Mlp(d, config.mlp_ratio)
 
-    def forward(self, e: torch.Tensor) -> torch.Tensor:
+    def forward(self, e: torch.Tensor, last_only: bool = False) -> torch.Tensor:
+        """``last_only``: return only the last frame ``[B, 1, S, D]``. Causal time attention lets the last frame see
+        every frame, and space attention and MLP act per frame, so this equals the full output's last frame while
+        skipping the other frames' space attention and MLP (the condition encoder's last block needs no more)."""
         b, p, s, d = e.shape
         per_token = e.transpose(1, 2).reshape(b * s, p, d)
-        per_token = per_token + self.time_attn(self.norm_time(per_token), causal=True)
+        if last_only:
+            normed = self.norm_time(per_token)
+            per_token = per_token[:, -1:] + self.time_attn(normed[:, -1:], normed)
+            p = 1
+        else:
+            per_token = per_token + self.time_attn(self.norm_time(per_token), causal=True)
         e = per_token.view(b, s, p, d).transpose(1, 2).reshape(b * p, s, d)
         e = e + self.space_attn(self.norm_space(e))
         e = e + self.mlp(self.norm_mlp(e))
@@ -133,9 +141,9 @@ class ConditionEncoder(nn.Module):
         z_proj = self.latent_in(latents)
         a = self.action_mlp(actions).view(b, p, self.action_dim, -1)
         e = torch.cat([z_proj, a], dim=2) + self.token_pos + self.frame_pos[:p, None, :]
-        # 2. Spatio-temporal mixing; the last frame is the condition F.
-        for block in self.blocks:
-            e = block(e)
+        # 2. Spatio-temporal mixing; the last frame is the condition F (the last block computes only that frame).
+        for i, block in enumerate(self.blocks):
+            e = block(e, last_only=i == len(self.blocks) - 1)
         return self.norm(e[:, -1])
 
 

@@ -54,6 +54,23 @@ def test_condition_depends_on_the_latest_latent_and_action():
     assert not torch.allclose(base, model.condition(z, a2))
 
 
+def test_last_frame_only_block_equals_the_full_blocks_last_frame():
+    # The condition encoder's last block computes only frame P-1: with causal time attention that frame attends to
+    # every frame, and space attention and MLP are per frame, so it must equal the full computation's last frame.
+    torch.manual_seed(0)
+    cfg = world_model.tiny()
+    block = world_model.SpaceTimeBlock(cfg)
+    e = torch.randn(2, cfg.history_frames, cfg.latent_tokens + 3, cfg.width)
+    full = block(e)
+    last = block(e, last_only=True)
+    assert last.shape == (2, 1, cfg.latent_tokens + 3, cfg.width)
+    torch.testing.assert_close(last[:, 0], full[:, -1], rtol=1e-5, atol=1e-5)
+    # Earlier frames do reach the last one (through time attention).
+    e2 = e.clone()
+    e2[:, 0] += 1.0
+    assert not torch.allclose(block(e2, last_only=True), last)
+
+
 def test_paper_preset_parameter_count_on_meta_device():
     cfg = world_model.paper()
     assert (cfg.latent_tokens, cfg.latent_channels, cfg.width) == (512, 32, 2048)
