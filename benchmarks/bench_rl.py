@@ -70,7 +70,7 @@ class BenchConfig:
     autoencoder_steps: int = 1000
     world_model_flow_steps: int = 150
     world_model_shortcut_steps: int = 50
-    reward_steps: int = 300
+    reward_epochs: float = 12.0  # the paper's; every data scale gets the same epochs
     sft_steps: int = 800
     grpo: GrpoConfig = GrpoConfig(iterations=100, scenes_per_iteration=16)
 
@@ -84,7 +84,7 @@ class BenchConfig:
 #: Smoke configuration: every stage runs, in about a minute.
 QUICK = BenchConfig(
     vocab_pool_scenes=128, train_scenes=32, policy_scenes=48, seen_scenes=8, val_scenes=8, test_scenes=8, vocab_size=32, candidates=6, autoencoder_steps=5,
-    world_model_flow_steps=4, world_model_shortcut_steps=0, reward_steps=10, sft_steps=30,
+    world_model_flow_steps=4, world_model_shortcut_steps=0, reward_epochs=1.0, sft_steps=30,
     grpo=GrpoConfig(iterations=3, scenes_per_iteration=8, sampling=SamplingConfig(g1=2, g2=2)),
 )
 
@@ -194,7 +194,7 @@ def run_seed(root: Path, out: Path, cfg: BenchConfig, seed: int, times: dict[str
         reward_models[scale] = out / f"rm_{name}.pt"
         if missing(reward_models[scale]):
             train_reward_model(root / f"{name}_labels", root / f"{name}_latents", wm, reward_models[scale], "tiny",
-                               RewardTrainConfig(steps=cfg.reward_steps, batch_size=32, seed=seed, threads=1))
+                               RewardTrainConfig(epochs=cfg.reward_epochs, batch_size=32, seed=seed, threads=1))
     timed(times, "reward models", start)
     start = time.perf_counter()
     evaluation = evaluate_reward_model(reward_models[1.0], root / "val_labels", root / "val_latents", wm)

@@ -13,6 +13,7 @@ eight dimensions and averaged over steps and clips; labels are soft (NC / DDC 0.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -48,11 +49,14 @@ class RewardDataError(ValueError):
 
 @dataclass(frozen=True)
 class RewardTrainConfig:
-    """Optimiser and loss settings. The paper trains with batch 320 and lr 3e-4 (AdamW); the CPU default batch
-    is small. ``dimension_weights`` w_k (METRIC_COLUMNS order) and ``step_weights`` gamma(t) (t = 1 .. 8) are 1:
-    the paper names them without values, so every dimension and horizon counts alike."""
+    """Optimiser and loss settings. The paper trains 12 epochs with batch 320 and lr 3e-4 (AdamW); the CPU default
+    batch is small. The run lasts ``steps`` optimiser steps when given, otherwise ``epochs`` passes over the clips
+    (ceil(epochs * clips / batch_size) steps). ``dimension_weights`` w_k (METRIC_COLUMNS order) and
+    ``step_weights`` gamma(t) (t = 1 .. 8) are 1: the paper names them without values, so every dimension and
+    horizon counts alike."""
 
-    steps: int = 200
+    steps: int | None = None
+    epochs: float = 12.0  # the paper's
     batch_size: int = 32
     learning_rate: float = 3e-4
     weight_decay: float = 1e-2  # torch's AdamW default; the paper gives none
@@ -66,9 +70,13 @@ class RewardTrainConfig:
 
     def validate(self) -> None:
         """Positive sizes and weight tuples of length 8 (ValueError naming the field otherwise)."""
-        for name in ("steps", "batch_size", "rollout_batch_size", "threads"):
+        for name in ("batch_size", "rollout_batch_size", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"RewardTrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.steps is not None and self.steps < 1:
+            raise ValueError(f"RewardTrainConfig.steps must be >= 1 (or None: use epochs), got {self.steps}")
+        if not (np.isfinite(self.epochs) and self.epochs > 0):
+            raise ValueError(f"RewardTrainConfig.epochs must be > 0, got {self.epochs}")
         if not self.learning_rate > 0:
             raise ValueError(f"RewardTrainConfig.learning_rate must be > 0, got {self.learning_rate}")
         for name, size in (("dimension_weights", len(METRIC_COLUMNS)), ("step_weights", REWARD_STEPS)):
@@ -84,6 +92,10 @@ class RewardTrainConfig:
             return torch.device(self.device)
         except RuntimeError:
             raise ValueError(f"RewardTrainConfig.device: unknown device {self.device!r} (auto, cpu, cuda, cuda:N)") from None
+
+    def total_steps(self, clips: int) -> int:
+        """Optimiser steps of a run on ``clips`` clips: ``steps``, or ceil(epochs * clips / batch_size)."""
+        return self.steps if self.steps is not None else max(1, math.ceil(self.epochs * clips / self.batch_size))
 
     def rollout(self) -> RolloutConfig:
         """The imagination settings of this run (noise seeded by ``seed``)."""
@@ -229,7 +241,8 @@ def train_reward_model(
     gamma = torch.tensor(config.step_weights, dtype=torch.float32, device=device)
     # 4. Loop: random clips, all eight steps at once (the model masks frames after t), weighted BCE.
     losses = []
-    bar = tqdm(range(config.steps), desc="reward-model", unit="step", disable=not progress, mininterval=0.5)
+    steps = config.total_steps(data.labels.shape[0])
+    bar = tqdm(range(steps), desc="reward-model", unit="step", disable=not progress, mininterval=0.5)
     for _ in bar:
         i = torch.randint(data.labels.shape[0], (config.batch_size,), generator=generator)
         logits = model(data.history[i].to(device), data.imagined[i].to(device), data.poses[i].to(device))

@@ -153,6 +153,19 @@ def test_training_on_the_rollout_cache_equals_training_with_imagination_in_memor
     assert other_seed.losses != cached.losses
 
 
+def test_without_steps_a_run_lasts_the_given_epochs(world, cache, tmp_path):
+    root, _ = world
+    clips = TRAIN_SCENES * (V - 1)  # 48
+    config = RewardTrainConfig(epochs=0.5, batch_size=10, threads=1)
+    run = train_reward_model(root / "labels", cache.out, root / "wm.pt", tmp_path / "rm.pt", "tiny", config)
+    assert len(run.losses) == 3  # ceil(0.5 * 48 / 10)
+    assert config.total_steps(clips) == 3 and replace(config, steps=7).total_steps(clips) == 7
+    assert RewardTrainConfig().epochs == 12.0  # the paper trains AD-RM for 12 epochs
+    for bad in (replace(config, epochs=0.0), replace(config, steps=0)):
+        with pytest.raises(ValueError, match="RewardTrainConfig.(epochs|steps)"):
+            bad.validate()
+
+
 def test_evaluation_reports_every_dimension_and_horizon(world, cache, tmp_path):
     root, _ = world
     run = train_reward_model(root / "labels", cache.out, root / "wm.pt", tmp_path / "rm.pt", "tiny", FAST)
