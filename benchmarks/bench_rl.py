@@ -72,7 +72,7 @@ class BenchConfig:
     world_model_shortcut_steps: int = 50
     reward_epochs: float = 12.0  # the paper's; every data scale gets the same epochs
     sft_steps: int = 800
-    grpo: GrpoConfig = GrpoConfig(iterations=100, scenes_per_iteration=16)
+    grpo: GrpoConfig = GrpoConfig()
 
     def data_record(self) -> str:
         """JSON of the fields the data stage depends on (data of an equal record is reused)."""
@@ -168,7 +168,7 @@ def grpo_runs(cfg: GrpoConfig) -> dict[str, tuple[float | None, GrpoConfig]]:
 
 
 def run_seed(root: Path, out: Path, cfg: BenchConfig, seed: int, times: dict[str, float],
-             resume: bool = False) -> dict[str, object]:
+             resume: bool = False, variants: Iterable[str] | None = None) -> dict[str, object]:
     """Models of one seed under ``out`` (replaced, or with ``resume`` kept: checkpoints already there are reused
     and a finished seed's result.json is returned as is), every policy scored on the test split of the data in
     ``root``: {"policies": name -> columns, "auc_4s": AD-RM AUC per dimension, "ranking": within-scene Spearman}."""
@@ -207,7 +207,9 @@ def run_seed(root: Path, out: Path, cfg: BenchConfig, seed: int, times: dict[str
                      SftConfig(steps=cfg.sft_steps, batch_size=32, seed=seed))
     timed(times, "sft", start)
     policies = {"SFT": sft}
-    for name, (scale, grpo) in grpo_runs(dataclasses.replace(cfg.grpo, seed=seed)).items():
+    runs = grpo_runs(dataclasses.replace(cfg.grpo, seed=seed))
+    chosen = set(runs) if variants is None else set(variants)
+    for name, (scale, grpo) in ((n, r) for n, r in runs.items() if n in chosen):
         start = time.perf_counter()
         reward_model = None if scale is None else reward_models[scale]
         policies[name] = out / f"{name.replace(' ', '_').replace('%', 'pct')}.pt"
@@ -281,11 +283,16 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None, help="Work directory (default: a temporary one).")
     parser.add_argument("--resume", action="store_true",
                         help="With --out: keep the seeds' checkpoints and finished results already there.")
+    parser.add_argument("--variants", nargs="+", default=None, metavar="NAME",
+                        help="GRPO variants to run (default all): " + ", ".join(repr(n) for n in grpo_runs(GrpoConfig())))
     parser.add_argument("--workers", type=int, default=None,
                         help="Label processes (default 2; 1 with --quick, where a pool's start-up costs more).")
     args = parser.parse_args()
     if args.resume and args.out is None:
         parser.error("--resume needs --out")
+    unknown = set(args.variants or ()) - set(grpo_runs(GrpoConfig())) - {"SFT"}
+    if unknown or (args.variants is not None and not {"GRPO", "GRPO oracle"} <= set(args.variants)):
+        parser.error(f"--variants: unknown {sorted(unknown)}, or missing GRPO / GRPO oracle (scored on seen scenes)")
     torch.set_num_threads(1)
     cfg = QUICK if args.quick else BenchConfig()
     workers = args.workers if args.workers is not None else (1 if args.quick else 2)
@@ -300,7 +307,8 @@ def main() -> None:
         if not (marker.is_file() and marker.read_text() == record):  # --out with data of this config: reuse it
             build_data(data, cfg, workers, times)
             marker.write_text(record)
-        results = {seed: run_seed(data, root / f"seed{seed}", cfg, seed, times, args.resume) for seed in seeds}
+        results = {seed: run_seed(data, root / f"seed{seed}", cfg, seed, times, args.resume, args.variants)
+                   for seed in seeds}
         text = report(results)
         total = time.perf_counter() - started
     print(f"# bench_rl ({'quick' if args.quick else 'full'}): {cfg.train_scenes} train / {cfg.policy_scenes} policy / "

@@ -69,8 +69,8 @@ class GrpoConfig:
     """GRPO settings: iterations, scenes per iteration (B), AdamW steps per sampled group, exploration mode, the
     sampling, reward and loss configs (``dreamerad_models.grpo``), world-model Euler steps per imagined frame."""
 
-    iterations: int = 100
-    scenes_per_iteration: int = 16
+    iterations: int = 200
+    scenes_per_iteration: int = 32
     updates_per_iteration: int = 2
     learning_rate: float = 1e-4
     weight_decay: float = 0.0
