@@ -1,6 +1,7 @@
 """GRPO vs SFT on synthetic scenes, the paper's ablations in miniature and AD-RM AUC, tiny presets, several seeds.
 
-Usage: python benchmarks/bench_rl.py [--quick] [--seeds 0 1 2] [--out DIR] [--workers N]
+Usage: python benchmarks/bench_rl.py [--quick] [--seeds 0 1 2] [--out DIR] [--workers N] [--resume]
+    [--variants NAME ...]
 
 Data (built once): train / val / test scene splits and a larger policy split (its first rows are the train split),
 a k-means vocabulary of a pool of human futures, labels with the paper's filter (K candidates per scene), the BEV
@@ -83,8 +84,8 @@ class BenchConfig:
 
 #: Smoke configuration: every stage runs, in about a minute.
 QUICK = BenchConfig(
-    vocab_pool_scenes=128, train_scenes=32, policy_scenes=48, seen_scenes=8, val_scenes=8, test_scenes=8, vocab_size=32, candidates=6, autoencoder_steps=5,
-    world_model_flow_steps=4, world_model_shortcut_steps=0, reward_epochs=1.0, sft_steps=30,
+    vocab_pool_scenes=128, train_scenes=32, policy_scenes=48, seen_scenes=8, val_scenes=8, test_scenes=8,
+    vocab_size=32, candidates=6, autoencoder_steps=5, world_model_flow_steps=4, world_model_shortcut_steps=0, reward_epochs=1.0, sft_steps=30,
     grpo=GrpoConfig(iterations=3, scenes_per_iteration=8, sampling=SamplingConfig(g1=2, g2=2)),
 )
 
@@ -312,8 +313,7 @@ def main() -> None:
         text = report(results)
         total = time.perf_counter() - started
     print(f"# bench_rl ({'quick' if args.quick else 'full'}): {cfg.train_scenes} train / {cfg.policy_scenes} policy / "
-          f"{cfg.val_scenes} val / "
-          f"{cfg.test_scenes} test scenes, vocabulary {cfg.vocab_size}, K = {cfg.candidates}, G = "
+          f"{cfg.val_scenes} val / {cfg.test_scenes} test scenes, vocabulary {cfg.vocab_size}, K = {cfg.candidates}, G = "
           f"{cfg.grpo.sampling.group_size}, {cfg.grpo.iterations} GRPO iterations x {cfg.grpo.scenes_per_iteration} scenes")
     print()
     print(text)

@@ -34,8 +34,8 @@ _PATH = click.Path(path_type=Path)
 @click.option("--eval-latents", type=_PATH, default=None, help="Held-out latent shards (with --eval-labels).")
 def reward_model_command(
     labels: Path, latents: Path, world_model: Path, out: Path, preset: str, steps: int | None, epochs: float,
-    batch_size: int,
-    learning_rate: float, seed: int, threads: int, eval_labels: Path | None, eval_latents: Path | None,
+    batch_size: int, learning_rate: float, seed: int, threads: int, eval_labels: Path | None,
+    eval_latents: Path | None,
 ) -> None:
     """Train AD-RM on LATENTS' candidate clips, imagined by the frozen world model, against LABELS."""
     if (eval_labels is None) != (eval_latents is None):

@@ -251,7 +251,7 @@ def train_reward_model(
     bar.close()
     # 5. Checkpoint with both configs, the vocabulary and the world model it was trained with.
     train_record = {**asdict(config), "preset": preset, "vocabulary": data.vocabulary,
-                    "world_model": frozen.identity(), "clips": len(data.tokens)}
+                    "world_model": frozen.identity(), "clips": len(data.tokens), "optimiser_steps": steps}
     path = save_checkpoint(out, model.cpu(), config_to_dict(model_config), train_record)
     return RewardModelRun(checkpoint=path, losses=tuple(losses), clips=len(data.tokens),
                           vocabulary_hash=str(data.vocabulary.get("hash")))

@@ -159,6 +159,7 @@ def test_without_steps_a_run_lasts_the_given_epochs(world, cache, tmp_path):
     config = RewardTrainConfig(epochs=0.5, batch_size=10, threads=1)
     run = train_reward_model(root / "labels", cache.out, root / "wm.pt", tmp_path / "rm.pt", "tiny", config)
     assert len(run.losses) == 3  # ceil(0.5 * 48 / 10)
+    assert load_reward_model(run.checkpoint)[1]["optimiser_steps"] == 3
     assert config.total_steps(clips) == 3 and replace(config, steps=7).total_steps(clips) == 7
     assert RewardTrainConfig().epochs == 12.0  # the paper trains AD-RM for 12 epochs
     for bad in (replace(config, epochs=0.0), replace(config, steps=0)):
