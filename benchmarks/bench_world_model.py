@@ -62,6 +62,7 @@ class BenchConfig:
     ae_positive_weight: tuple[float, ...] = CHANNEL_POSITIVE_WEIGHTS
     flow_steps: int = 150
     shortcut_steps: int = 250
+    bootstrap_fraction: float = 1.0  # the paper's: every stage-2 sample draws d from the grid
     wm_batch: int = 16
     wm_learning_rate: float = 1e-3
     k_max: int = 16
@@ -148,8 +149,10 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     parser.add_argument("--quick", action="store_true", help="Tiny sizes, to check that the script runs.")
     parser.add_argument("--strip", type=Path, default=STRIP, help="Comparison strip PNG.")
+    parser.add_argument("--bootstrap-fraction", type=float, default=BenchConfig.bootstrap_fraction,
+                        help="SF-WM stage 2: share of the batch with shortcut targets (kvfrans/shortcut-models: 0.25).")
     args = parser.parse_args()
-    cfg = QUICK if args.quick else BenchConfig()
+    cfg = dataclasses.replace(QUICK if args.quick else BenchConfig(), bootstrap_fraction=args.bootstrap_fraction)
     torch.set_num_threads(1)
     started = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp_name:
@@ -176,7 +179,8 @@ def main() -> None:
             common = dict(batch_size=cfg.wm_batch, learning_rate=cfg.wm_learning_rate, seed=seed, threads=1, device="cpu")
             t0 = time.perf_counter()
             sf = train_world_model(tmp / "latents", tmp / f"sf{seed}.pt", "tiny", WorldModelTrainConfig(
-                flow_steps=cfg.flow_steps, shortcut_steps=cfg.shortcut_steps, **common), model_config).model
+                flow_steps=cfg.flow_steps, shortcut_steps=cfg.shortcut_steps, bootstrap_fraction=cfg.bootstrap_fraction,
+                **common), model_config).model
             t1 = time.perf_counter()
             fm = train_world_model(tmp / "latents", tmp / f"fm{seed}.pt", "tiny", WorldModelTrainConfig(
                 flow_steps=cfg.flow_steps + cfg.shortcut_steps, shortcut_steps=0, **common), model_config).model
@@ -197,7 +201,8 @@ def main() -> None:
     print(f"tiny preset, K_max {cfg.k_max}; {cfg.train_scenes} training / {cfg.test_scenes} held-out scenes; "
           f"autoencoder {cfg.ae_steps} steps at {cfg.ae_m_per_px} m/px, positive weight {cfg.ae_positive_weight} (loss "
           f"{ae_run.losses[0]:.3f} -> {ae_run.losses[-1]:.3f}); world models "
-          f"{cfg.flow_steps} flow + {cfg.shortcut_steps} shortcut steps (FM: {cfg.flow_steps + cfg.shortcut_steps} "
+          f"{cfg.flow_steps} flow + {cfg.shortcut_steps} shortcut steps, bootstrap fraction {cfg.bootstrap_fraction} "
+          f"(FM: {cfg.flow_steps + cfg.shortcut_steps} "
           f"flow), batch {cfg.wm_batch}; one thread")
     print(f"autoencoder reconstruction IoU (ceiling): mean {np.nanmean(ceiling):.3f} ("
           + ", ".join(f"{n} {v:.3f}" for n, v in zip(BEV_CHANNELS, ceiling)) + ")")
