@@ -168,12 +168,14 @@ def test_vehicles_never_overlap_each_other_within_the_horizon(scenes):
     assert checked >= 100
 
 
-def test_followers_never_touch_the_human_or_its_tracked_future(scenes):
-    found = 0
-    for scene in scenes:
-        if "follower" not in scene.provenance.tags:
-            continue
-        found += 1
+@pytest.fixture(scope="module")
+def follower_scenes(scenes):
+    """The scenes whose provenance tags a follower behind the ego."""
+    return [scene for scene in scenes if "follower" in scene.provenance.tags]
+
+
+def test_followers_never_touch_the_human_or_its_tracked_future(follower_scenes):
+    for scene in follower_scenes:
         inp = scene.inputs
         agents = inp.agents
         vehicles = np.flatnonzero(agents.types != "PEDESTRIAN")
@@ -185,14 +187,12 @@ def test_followers_never_touch_the_human_or_its_tracked_future(scenes):
             for k, frame in enumerate(frames):
                 others = _boxes(agents.states[vehicles, frame])
                 assert not shapely.intersects(ego[k], others).any(), (scene.token, int(frame))
-    assert found >= 30
+    assert len(follower_scenes) >= 30
 
 
-def test_a_follower_stays_behind_the_ego_start_in_its_lane(scenes):
+def test_a_follower_stays_behind_the_ego_start_in_its_lane(follower_scenes):
     found = 0
-    for scene in scenes:
-        if "follower" not in scene.provenance.tags:
-            continue
+    for scene in follower_scenes:
         inp = scene.inputs
         line = shapely.LineString(inp.route.centerline[:, :2])
         ego_rear = line.project(shapely.Point(inp.initial_state[:2])) - inp.vehicle.rear_length_m
