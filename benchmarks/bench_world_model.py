@@ -1,6 +1,7 @@
 """World-model quality and latency, tiny preset: SF-WM (two stages) against plain flow matching, 1 .. 16 steps.
 
-Usage: python benchmarks/bench_world_model.py [--seeds 0 1] [--quick]
+Usage: python benchmarks/bench_world_model.py [--seeds 0 1] [--quick] [--bootstrap-fraction F] [--flow-steps N]
+                                              [--shortcut-steps N]
 Synthetic scenes train a BEV autoencoder (one, shared by every seed) and, per seed, an SF-WM (stage 1 flow
 matching, stage 2 shortcut forcing, K_max = 16) and a plain flow-matching model of the same size and step budget
 (shortcut stage off, sampled with the d = d_min it was trained on). On held-out scenes each model imagines the 8
@@ -151,8 +152,19 @@ def main() -> None:
     parser.add_argument("--strip", type=Path, default=STRIP, help="Comparison strip PNG.")
     parser.add_argument("--bootstrap-fraction", type=float, default=BenchConfig.bootstrap_fraction,
                         help="SF-WM stage 2: share of the batch with shortcut targets (kvfrans/shortcut-models: 0.25).")
+    parser.add_argument("--flow-steps", type=int, default=None,
+                        help=f"Stage 1 (flow matching) steps, default {BenchConfig.flow_steps}.")
+    parser.add_argument("--shortcut-steps", type=int, default=None,
+                        help=f"Stage 2 (shortcut forcing) steps, default {BenchConfig.shortcut_steps}; the plain "
+                             f"flow-matching model trains the same total.")
     args = parser.parse_args()
     cfg = dataclasses.replace(QUICK if args.quick else BenchConfig(), bootstrap_fraction=args.bootstrap_fraction)
+    for name in ("flow_steps", "shortcut_steps"):
+        value = getattr(args, name)
+        if value is not None:
+            if value < 1:
+                parser.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
+            cfg = dataclasses.replace(cfg, **{name: value})
     torch.set_num_threads(1)
     started = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp_name:
