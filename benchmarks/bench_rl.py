@@ -71,7 +71,7 @@ class BenchConfig:
     autoencoder_steps: int = 1000
     world_model_flow_steps: int = 150
     world_model_shortcut_steps: int = 50
-    reward_epochs: float = 12.0  # the paper's; every data scale gets the same epochs
+    reward_epochs: float = 36.0  # 3x the paper's 12: at batch 32 on 2,880 clips, 12 epochs underfit (docs/rl.md)
     sft_steps: int = 800
     grpo: GrpoConfig = GrpoConfig()
 
