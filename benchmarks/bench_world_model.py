@@ -1,7 +1,7 @@
 """World-model quality and latency, tiny preset: SF-WM (two stages) against plain flow matching, 1 .. 16 steps.
 
 Usage: python benchmarks/bench_world_model.py [--seeds 0 1] [--quick] [--bootstrap-fraction F] [--flow-steps N]
-                                              [--shortcut-steps N]
+                                              [--shortcut-steps N] [--ema-decay D]
 Synthetic scenes train a BEV autoencoder (one, shared by every seed) and, per seed, an SF-WM (stage 1 flow
 matching, stage 2 shortcut forcing, K_max = 16) and a plain flow-matching model of the same size and step budget
 (shortcut stage off, sampled with the d = d_min it was trained on). On held-out scenes each model imagines the 8
@@ -64,6 +64,7 @@ class BenchConfig:
     flow_steps: int = 150
     shortcut_steps: int = 250
     bootstrap_fraction: float = 1.0  # the paper's: every stage-2 sample draws d from the grid
+    ema_decay: float | None = None  # the paper's: the teacher is the trained network itself
     wm_batch: int = 16
     wm_learning_rate: float = 1e-3
     k_max: int = 16
@@ -157,8 +158,12 @@ def main() -> None:
     parser.add_argument("--shortcut-steps", type=int, default=None,
                         help=f"Stage 2 (shortcut forcing) steps, default {BenchConfig.shortcut_steps}; the plain "
                              f"flow-matching model trains the same total.")
+    parser.add_argument("--ema-decay", type=float, default=None,
+                        help="SF-WM stage 2: EMA teacher with this decay (kvfrans/shortcut-models); default none, "
+                             "the paper's (the network is its own teacher).")
     args = parser.parse_args()
-    cfg = dataclasses.replace(QUICK if args.quick else BenchConfig(), bootstrap_fraction=args.bootstrap_fraction)
+    cfg = dataclasses.replace(QUICK if args.quick else BenchConfig(), bootstrap_fraction=args.bootstrap_fraction,
+                              ema_decay=args.ema_decay)
     for name in ("flow_steps", "shortcut_steps"):
         value = getattr(args, name)
         if value is not None:
@@ -192,6 +197,7 @@ def main() -> None:
             t0 = time.perf_counter()
             sf = train_world_model(tmp / "latents", tmp / f"sf{seed}.pt", "tiny", WorldModelTrainConfig(
                 flow_steps=cfg.flow_steps, shortcut_steps=cfg.shortcut_steps, bootstrap_fraction=cfg.bootstrap_fraction,
+                ema_decay=cfg.ema_decay,
                 **common), model_config).model
             t1 = time.perf_counter()
             fm = train_world_model(tmp / "latents", tmp / f"fm{seed}.pt", "tiny", WorldModelTrainConfig(
@@ -213,7 +219,8 @@ def main() -> None:
     print(f"tiny preset, K_max {cfg.k_max}; {cfg.train_scenes} training / {cfg.test_scenes} held-out scenes; "
           f"autoencoder {cfg.ae_steps} steps at {cfg.ae_m_per_px} m/px, positive weight {cfg.ae_positive_weight} (loss "
           f"{ae_run.losses[0]:.3f} -> {ae_run.losses[-1]:.3f}); world models "
-          f"{cfg.flow_steps} flow + {cfg.shortcut_steps} shortcut steps, bootstrap fraction {cfg.bootstrap_fraction} "
+          f"{cfg.flow_steps} flow + {cfg.shortcut_steps} shortcut steps, bootstrap fraction {cfg.bootstrap_fraction}, "
+          f"EMA teacher {cfg.ema_decay} "
           f"(FM: {cfg.flow_steps + cfg.shortcut_steps} "
           f"flow), batch {cfg.wm_batch}; one thread")
     print(f"autoencoder reconstruction IoU (ceiling): mean {np.nanmean(ceiling):.3f} ("
