@@ -170,11 +170,16 @@ def grpo_runs(cfg: GrpoConfig) -> dict[str, tuple[float | None, GrpoConfig]]:
 
 def run_seed(root: Path, out: Path, cfg: BenchConfig, seed: int, times: dict[str, float],
              resume: bool = False, variants: Iterable[str] | None = None) -> dict[str, object]:
-    """Models of one seed under ``out`` (replaced, or with ``resume`` kept: checkpoints already there are reused
-    and a finished seed's result.json is returned as is), every policy scored on the test split of the data in
-    ``root``: {"policies": name -> columns, "auc_4s": AD-RM AUC per dimension, "ranking": within-scene Spearman}."""
+    """Models of one seed under ``out`` (replaced, or with ``resume`` kept: checkpoints already there are reused,
+    and a finished seed's result.json is returned as is when it holds every requested variant), every policy scored
+    on the test split of the data in ``root``: {"policies": name -> columns, "auc_4s": AD-RM AUC per dimension,
+    "ranking": within-scene Spearman}."""
+    runs = grpo_runs(dataclasses.replace(cfg.grpo, seed=seed))
+    chosen = set(runs) if variants is None else set(variants)
     if resume and (out / "result.json").is_file():
-        return json.loads((out / "result.json").read_text())
+        finished = json.loads((out / "result.json").read_text())
+        if chosen <= set(finished["policies"]):
+            return finished
     if not resume:
         shutil.rmtree(out, ignore_errors=True)
 
@@ -208,8 +213,6 @@ def run_seed(root: Path, out: Path, cfg: BenchConfig, seed: int, times: dict[str
                      SftConfig(steps=cfg.sft_steps, batch_size=32, seed=seed))
     timed(times, "sft", start)
     policies = {"SFT": sft}
-    runs = grpo_runs(dataclasses.replace(cfg.grpo, seed=seed))
-    chosen = set(runs) if variants is None else set(variants)
     for name, (scale, grpo) in ((n, r) for n, r in runs.items() if n in chosen):
         start = time.perf_counter()
         reward_model = None if scale is None else reward_models[scale]
