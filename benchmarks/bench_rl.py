@@ -71,7 +71,7 @@ class BenchConfig:
     autoencoder_steps: int = 1000
     world_model_flow_steps: int = 150
     world_model_shortcut_steps: int = 50
-    reward_epochs: float = 36.0  # 3x the paper's 12: at batch 32 on 2,880 clips, 12 epochs underfit (docs/rl.md)
+    reward_epochs: float = 36.0  # 3x the paper's 12, which underfit here (docs/reward_model.md)
     sft_steps: int = 800
     grpo: GrpoConfig = GrpoConfig()
 
@@ -85,7 +85,8 @@ class BenchConfig:
 #: Smoke configuration: every stage runs, in about a minute.
 QUICK = BenchConfig(
     vocab_pool_scenes=128, train_scenes=32, policy_scenes=48, seen_scenes=8, val_scenes=8, test_scenes=8,
-    vocab_size=32, candidates=6, autoencoder_steps=5, world_model_flow_steps=4, world_model_shortcut_steps=0, reward_epochs=1.0, sft_steps=30,
+    vocab_size=32, candidates=6, autoencoder_steps=5, world_model_flow_steps=4, world_model_shortcut_steps=0,
+    reward_epochs=1.0, sft_steps=30,
     grpo=GrpoConfig(iterations=3, scenes_per_iteration=8, sampling=SamplingConfig(g1=2, g2=2)),
 )
 

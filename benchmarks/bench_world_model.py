@@ -162,14 +162,12 @@ def main() -> None:
                         help="SF-WM stage 2: EMA teacher with this decay (kvfrans/shortcut-models); default none, "
                              "the paper's (the network is its own teacher).")
     args = parser.parse_args()
+    steps = {"flow_steps": args.flow_steps, "shortcut_steps": args.shortcut_steps}
+    for name, value in steps.items():
+        if value is not None and value < 1:  # SF-WM needs both stages
+            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
     cfg = dataclasses.replace(QUICK if args.quick else BenchConfig(), bootstrap_fraction=args.bootstrap_fraction,
-                              ema_decay=args.ema_decay)
-    for name in ("flow_steps", "shortcut_steps"):
-        value = getattr(args, name)
-        if value is not None:
-            if value < 1:
-                parser.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
-            cfg = dataclasses.replace(cfg, **{name: value})
+                              ema_decay=args.ema_decay, **{k: v for k, v in steps.items() if v is not None})
     torch.set_num_threads(1)
     started = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp_name:
@@ -197,8 +195,7 @@ def main() -> None:
             t0 = time.perf_counter()
             sf = train_world_model(tmp / "latents", tmp / f"sf{seed}.pt", "tiny", WorldModelTrainConfig(
                 flow_steps=cfg.flow_steps, shortcut_steps=cfg.shortcut_steps, bootstrap_fraction=cfg.bootstrap_fraction,
-                ema_decay=cfg.ema_decay,
-                **common), model_config).model
+                ema_decay=cfg.ema_decay, **common), model_config).model
             t1 = time.perf_counter()
             fm = train_world_model(tmp / "latents", tmp / f"fm{seed}.pt", "tiny", WorldModelTrainConfig(
                 flow_steps=cfg.flow_steps + cfg.shortcut_steps, shortcut_steps=0, **common), model_config).model
@@ -220,9 +217,8 @@ def main() -> None:
           f"autoencoder {cfg.ae_steps} steps at {cfg.ae_m_per_px} m/px, positive weight {cfg.ae_positive_weight} (loss "
           f"{ae_run.losses[0]:.3f} -> {ae_run.losses[-1]:.3f}); world models "
           f"{cfg.flow_steps} flow + {cfg.shortcut_steps} shortcut steps, bootstrap fraction {cfg.bootstrap_fraction}, "
-          f"EMA teacher {cfg.ema_decay} "
-          f"(FM: {cfg.flow_steps + cfg.shortcut_steps} "
-          f"flow), batch {cfg.wm_batch}; one thread")
+          f"EMA teacher {cfg.ema_decay} (FM: {cfg.flow_steps + cfg.shortcut_steps} flow), batch {cfg.wm_batch}; "
+          f"one thread")
     print(f"autoencoder reconstruction IoU (ceiling): mean {np.nanmean(ceiling):.3f} ("
           + ", ".join(f"{n} {v:.3f}" for n, v in zip(BEV_CHANNELS, ceiling)) + ")")
     print()
