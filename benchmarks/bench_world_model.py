@@ -1,7 +1,7 @@
 """World-model quality and latency, tiny preset: SF-WM (two stages) against plain flow matching, 1 .. 16 steps.
 
 Usage: python benchmarks/bench_world_model.py [--seeds 0 1] [--quick] [--bootstrap-fraction F] [--flow-steps N]
-                                              [--shortcut-steps N] [--ema-decay D]
+                                              [--shortcut-steps N] [--ema-decay D] [--train-scenes N]
 Synthetic scenes train a BEV autoencoder (one, shared by every seed) and, per seed, an SF-WM (stage 1 flow
 matching, stage 2 shortcut forcing, K_max = 16) and a plain flow-matching model of the same size and step budget
 (shortcut stage off, sampled with the d = d_min it was trained on). On held-out scenes each model imagines the 8
@@ -158,16 +158,18 @@ def main() -> None:
     parser.add_argument("--shortcut-steps", type=int, default=None,
                         help=f"Stage 2 (shortcut forcing) steps, default {BenchConfig.shortcut_steps}; the plain "
                              f"flow-matching model trains the same total.")
+    parser.add_argument("--train-scenes", type=int, default=None,
+                        help=f"Training scenes (autoencoder and world models), default {BenchConfig.train_scenes}.")
     parser.add_argument("--ema-decay", type=float, default=None,
                         help="SF-WM stage 2: EMA teacher with this decay (kvfrans/shortcut-models); default none, "
                              "the paper's (the network is its own teacher).")
     args = parser.parse_args()
-    steps = {"flow_steps": args.flow_steps, "shortcut_steps": args.shortcut_steps}
-    for name, value in steps.items():
-        if value is not None and value < 1:  # SF-WM needs both stages
+    overrides = {"flow_steps": args.flow_steps, "shortcut_steps": args.shortcut_steps, "train_scenes": args.train_scenes}
+    for name, value in overrides.items():
+        if value is not None and value < 1:  # SF-WM needs both stages, and training needs scenes
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
     cfg = dataclasses.replace(QUICK if args.quick else BenchConfig(), bootstrap_fraction=args.bootstrap_fraction,
-                              ema_decay=args.ema_decay, **{k: v for k, v in steps.items() if v is not None})
+                              ema_decay=args.ema_decay, **{k: v for k, v in overrides.items() if v is not None})
     torch.set_num_threads(1)
     started = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp_name:
