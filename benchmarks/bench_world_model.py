@@ -7,8 +7,9 @@ matching, stage 2 shortcut forcing, K_max = 16) and a plain flow-matching model 
 (shortcut stage off, sampled with the d = d_min it was trained on). On held-out scenes each model imagines the 8
 future frames autoregressively from the true history; reported: per-channel IoU of the decoded rasters against
 the ground-truth rasters (pooled over scenes and frames), latent MSE against the encoded truth, the autoencoder's
-own reconstruction IoU (the ceiling), and latency per frame at 1, 4, 16 steps as ratios. Writes a comparison strip
-to benchmarks/results/world_model_strip.png. One thread.
+own reconstruction IoU (the ceiling), a trivial model that holds frame 0's latent (the floor), and latency per
+frame at 1, 4, 16 steps as ratios. Writes a comparison strip to benchmarks/results/world_model_strip.png. One
+thread.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 import torch
 
 from dreamerad_data.commands.scenes import synth
+from dreamerad_data.latents import HISTORY_FRAMES
 from dreamerad_data.latents.frames import frame_actions, frame_poses, frame_rasters
 from dreamerad_data.render.raster import BEV_CHANNELS
 from dreamerad_data.scene_shards import read_scenes
@@ -118,6 +120,19 @@ def reconstruction_quality(ae: Autoencoder, rasters: np.ndarray) -> np.ndarray:
 
 
 @torch.no_grad()
+def hold_last_quality(ae: Autoencoder, rasters: np.ndarray) -> Quality:
+    """The trivial world model: frame 0's latent held for every future frame (decoded), against the truth."""
+    b, frames = rasters.shape[:2]
+    latents = ae.encode(torch.from_numpy(rasters.reshape(b * frames, *rasters.shape[2:])))
+    latents = latents.view(b, frames, *latents.shape[1:])
+    future = frames - HISTORY_FRAMES
+    held = latents[:, HISTORY_FRAMES - 1 : HISTORY_FRAMES].expand(-1, future, -1, -1)
+    decoded = (ae.decode(held.reshape(-1, *held.shape[2:])) > 0).numpy().reshape(b, future, *rasters.shape[2:])
+    return Quality(channel_iou(decoded, rasters[:, HISTORY_FRAMES:] > 0),
+                   float((held - latents[:, HISTORY_FRAMES:]).pow(2).mean()))
+
+
+@torch.no_grad()
 def latency_ms_per_frame(model: WorldModel, ae: Autoencoder, rasters: np.ndarray, actions: np.ndarray,
                          steps: tuple[int, ...], repeats: int) -> dict[int, float]:
     """Wall time [ms] per imagined frame of a one-clip, 8-frame rollout (latents in, latents out) at every step
@@ -185,6 +200,7 @@ def main() -> None:
         ae, ae_train = load_autoencoder(tmp / "ae.pt")
         rasters, actions = held_out(tmp / "test", ae.config.image_px, float(ae_train["m_per_px"]))
         ceiling = reconstruction_quality(ae, rasters)
+        hold = hold_last_quality(ae, rasters)
         model_config = dataclasses.replace(tiny(), max_steps=cfg.k_max)
         d_min = 1.0 / cfg.k_max
         setup_s = time.perf_counter() - started
@@ -226,6 +242,7 @@ def main() -> None:
     print()
     print("| seed | model, steps | mean IoU | " + " | ".join(BEV_CHANNELS) + " | latent MSE |")
     print("|---|---|---|" + "---|" * len(BEV_CHANNELS) + "---|")
+    print(f"| - | hold frame 0 (no model) | {iou_cells(hold)} | {hold.latent_mse:.4f} |")
     for seed, by_model in rows.items():
         for name, quality in by_model.items():
             print(f"| {seed} | {name} | {iou_cells(quality)} | {quality.latent_mse:.4f} |")
