@@ -30,3 +30,10 @@ def test_pdm_score_benchmark_prints_its_ratios():
 def test_synth_benchmark_prints_throughput_and_rss():
     out = _run("bench_synth.py", "--n", "30", "--shard-size", "10")
     assert "x the 50 scenes/s target" in out
+
+
+@pytest.mark.parametrize("script", sorted(p.name for p in (REPO_ROOT / "benchmarks").glob("*.py")))
+def test_benchmark_help_lists_its_options(script):
+    """Every benchmark's --help renders (argparse formats help strings with %, which a stray % breaks)."""
+    out = _run(script, "--help")
+    assert out.startswith("usage:") and "--help" in out
