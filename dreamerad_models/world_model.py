@@ -8,7 +8,9 @@ Shapes: ``B`` batch, ``P`` history frames, ``L`` latent tokens, ``C`` latent cha
 2. A spatio-temporal transformer (causal over frames, full over tokens) mixes ``E``; its last frame is the
    condition ``F [B, L + 3, D]``.
 3. A DiT-style velocity network ``phi(x_t, t, d | F) -> [B, L, C]`` is conditioned on the signal level ``t`` and the
-   step size ``d`` through two timestep embeddings (adaLN-Zero) and on ``F`` through cross-attention.
+   step size ``d`` through two timestep embeddings (adaLN-Zero) and on ``F`` through cross-attention; with
+   ``token_condition`` also by adding F's L latent tokens (projected) to its input tokens, as video diffusion
+   models concatenate the conditioning frame's latent to the noisy one (the paper does not say how F enters).
 4. Rollout predicts frame after frame with ``steps`` in {1, 2, 4, ..., K_max} Euler steps of size 1 / steps.
 
 The noise schedule and training targets live in ``dreamerad_models.shortcut``.
@@ -43,6 +45,7 @@ class WorldModelConfig:
     max_steps: int = 8  # K_max
     rollout_frames: int = 8  # F (0.5 s .. 4 s)
     frequency_dim: int = 256  # sinusoidal features of t and d
+    token_condition: bool = False  # also add F's L latent tokens to phi's input tokens, token by token
 
     def validate(self) -> None:
         """Positive sizes, width divisible by heads, K_max a power of two."""
@@ -203,6 +206,8 @@ class VelocityNet(nn.Module):
         d = config.width
         self.x_in = nn.Linear(config.latent_channels, d)
         self.pos = nn.Parameter(torch.zeros(config.latent_tokens, d))
+        self.latent_tokens = config.latent_tokens
+        self.cond_in = nn.Linear(d, d) if config.token_condition else None
         self.t_embed = TimestepEmbedder(d, config.frequency_dim)  # signal level t
         self.d_embed = TimestepEmbedder(d, config.frequency_dim)  # step size d
         self.blocks = nn.ModuleList(DiTBlock(config) for _ in range(config.dit_layers))
@@ -217,6 +222,8 @@ class VelocityNet(nn.Module):
     def forward(self, x_t: torch.Tensor, t: torch.Tensor, d: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         c = self.t_embed(t) + self.d_embed(d)
         x = self.x_in(x_t) + self.pos
+        if self.cond_in is not None:  # token i of the next frame sees token i of the condition directly
+            x = x + self.cond_in(cond[:, : self.latent_tokens])
         for block in self.blocks:
             x = block(x, c, cond)
         shift, scale = self.ada_out(c).chunk(2, dim=-1)

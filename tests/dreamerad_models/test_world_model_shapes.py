@@ -54,6 +54,25 @@ def test_condition_depends_on_the_latest_latent_and_action():
     assert not torch.allclose(base, model.condition(z, a2))
 
 
+@pytest.mark.parametrize("token_condition", [False, True])
+def test_token_condition_feeds_the_condition_tokens_past_cross_attention(token_condition):
+    """With every cross-attention silenced, phi still reads F only through the token-wise path."""
+    torch.manual_seed(0)
+    cfg = world_model.tiny()
+    net = world_model.VelocityNet(world_model.WorldModelConfig(token_condition=token_condition))
+    with torch.no_grad():
+        for block in net.blocks:
+            block.cross_attn.out.weight.zero_()
+            block.cross_attn.out.bias.zero_()
+        torch.nn.init.normal_(net.out.weight)  # the zero-initialised head would hide every input
+    x_t, t, d = torch.randn(2, cfg.latent_tokens, cfg.latent_channels), torch.rand(2), torch.full((2,), 0.25)
+    cond = torch.randn(2, cfg.latent_tokens + 3, cfg.width)
+    other = cond.clone()
+    other[:, 0] += 1.0  # latent token 0 of the condition
+    changed = not torch.allclose(net(x_t, t, d, cond), net(x_t, t, d, other))
+    assert changed == token_condition
+
+
 def test_last_frame_only_block_equals_the_full_blocks_last_frame():
     # The condition encoder's last block computes only frame P-1: with causal time attention that frame attends to
     # every frame, and space attention and MLP are per frame, so it must equal the full computation's last frame.
