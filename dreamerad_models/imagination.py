@@ -17,6 +17,7 @@ and dimension (METRIC_COLUMNS order), computed without gradients.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -73,9 +74,12 @@ class RolloutCache:
 
 
 def world_model_preset(config_dict: dict[str, Any]) -> str | None:
-    """Name of the world-model preset whose config equals ``config_dict``, else None."""
+    """Name of the world-model preset whose config equals ``config_dict``, else None. Fields a checkpoint lacks
+    take their defaults (it predates them), and ``token_condition`` is a conditioning variant of a preset, not
+    another preset."""
+    found = dataclasses.replace(config_from_dict(config_dict), token_condition=False)
     for name, factory in WORLD_MODEL_PRESETS.items():
-        if config_to_dict(factory()) == config_dict:
+        if factory() == found:
             return name
     return None
 

@@ -70,3 +70,13 @@ def test_cli_trains_and_encodes(latent_dir, tmp_path):
     done = runner.invoke(train, ["world-model", "--latents", str(tmp_path / "l"), "--out", str(tmp_path / "wm.pt"), "--flow-steps", "1",
                                    "--shortcut-steps", "1"])
     assert done.exit_code == 0 and "over 2 steps" in done.output, done.output
+
+
+def test_cli_token_condition_reaches_the_checkpoint(latent_dir, tmp_path):
+    from dreamerad_models.imagination import load_frozen_world_model
+
+    done = CliRunner().invoke(train, ["world-model", "--latents", str(latent_dir), "--out", str(tmp_path / "wm.pt"),
+                                      "--flow-steps", "1", "--shortcut-steps", "0", "--token-condition"])
+    assert done.exit_code == 0, done.output
+    frozen = load_frozen_world_model(tmp_path / "wm.pt", preset="tiny")
+    assert frozen.model.config.token_condition and frozen.model.velocity_net.cond_in is not None

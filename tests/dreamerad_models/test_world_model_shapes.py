@@ -139,3 +139,15 @@ def test_reconstruction_loss_weighs_occupied_pixels():
     log2 = torch.log(torch.tensor(2.0))
     torch.testing.assert_close(autoencoder.reconstruction_loss(logits, raster), log2)
     torch.testing.assert_close(autoencoder.reconstruction_loss(logits, raster, 5.0), log2 * (23 + 5) / 24)
+
+
+def test_preset_of_a_checkpoint_predating_token_condition_and_of_a_token_condition_model():
+    from dreamerad_models.imagination import world_model_preset
+
+    old = world_model.config_to_dict(world_model.tiny())
+    del old["token_condition"]  # a checkpoint written before the field existed
+    assert world_model_preset(old) == "tiny"
+    with_tokens = world_model.config_to_dict(world_model.WorldModelConfig(token_condition=True))
+    assert world_model_preset(with_tokens) == "tiny"
+    wider = world_model.config_to_dict(world_model.WorldModelConfig(width=128))
+    assert world_model_preset(wider) is None
