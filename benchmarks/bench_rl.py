@@ -289,7 +289,8 @@ def main() -> None:
     parser.add_argument("--resume", action="store_true",
                         help="With --out: keep the seeds' checkpoints and finished results already there.")
     parser.add_argument("--variants", nargs="+", default=None, metavar="NAME",
-                        help="GRPO variants to run (default all): "  # argparse formats help with %, so the names' % is doubled
+                        # argparse %-formats help strings, so the names' "%" is doubled
+                        help="GRPO variants to run (default all): "
                         + ", ".join(repr(n) for n in grpo_runs(GrpoConfig())).replace("%", "%%"))
     parser.add_argument("--workers", type=int, default=None,
                         help="Label processes (default 2; 1 with --quick, where a pool's start-up costs more).")

@@ -188,7 +188,8 @@ def main() -> None:
         if value is not None and value < 1:  # SF-WM needs both stages, and training needs scenes
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
     cfg = dataclasses.replace(QUICK if args.quick else BenchConfig(), bootstrap_fraction=args.bootstrap_fraction,
-                              ema_decay=args.ema_decay, token_condition=args.token_condition, **{k: v for k, v in overrides.items() if v is not None})
+                              ema_decay=args.ema_decay, token_condition=args.token_condition,
+                              **{k: v for k, v in overrides.items() if v is not None})
     torch.set_num_threads(1)
     started = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp_name:
@@ -239,8 +240,8 @@ def main() -> None:
           f"autoencoder {cfg.ae_steps} steps at {cfg.ae_m_per_px} m/px, positive weight {cfg.ae_positive_weight} (loss "
           f"{ae_run.losses[0]:.3f} -> {ae_run.losses[-1]:.3f}); world models "
           f"{cfg.flow_steps} flow + {cfg.shortcut_steps} shortcut steps, bootstrap fraction {cfg.bootstrap_fraction}, "
-          f"EMA teacher {cfg.ema_decay}, token condition {cfg.token_condition} (FM: {cfg.flow_steps + cfg.shortcut_steps} flow), batch {cfg.wm_batch}; "
-          f"one thread")
+          f"EMA teacher {cfg.ema_decay}, token condition {cfg.token_condition} "
+          f"(FM: {cfg.flow_steps + cfg.shortcut_steps} flow), batch {cfg.wm_batch}; one thread")
     print(f"autoencoder reconstruction IoU (ceiling): mean {np.nanmean(ceiling):.3f} ("
           + ", ".join(f"{n} {v:.3f}" for n, v in zip(BEV_CHANNELS, ceiling)) + ")")
     print()
