@@ -31,7 +31,7 @@ from dreamerad_data.latents.frames import frame_actions, frame_poses, frame_rast
 from dreamerad_data.render.raster import BEV_CHANNELS
 from dreamerad_data.scene_shards import read_scenes
 from dreamerad_models.autoencoder import CHANNEL_POSITIVE_WEIGHTS, Autoencoder
-from dreamerad_models.imagine import channel_iou, imagine_rasters, save_strip
+from dreamerad_models.imagine import channel_iou, encode_frames, imagine_rasters, save_strip
 from dreamerad_models.train_autoencoder import (
     AutoencoderTrainConfig,
     encode_latents,
@@ -125,8 +125,7 @@ def reconstruction_quality(ae: Autoencoder, rasters: np.ndarray) -> np.ndarray:
 def hold_last_quality(ae: Autoencoder, rasters: np.ndarray) -> Quality:
     """The trivial world model: frame 0's latent held for every future frame (decoded), against the truth."""
     b, frames = rasters.shape[:2]
-    latents = ae.encode(torch.from_numpy(rasters.reshape(b * frames, *rasters.shape[2:])))
-    latents = latents.view(b, frames, *latents.shape[1:])
+    latents = encode_frames(ae, rasters)
     future = frames - HISTORY_FRAMES
     held = latents[:, HISTORY_FRAMES - 1 : HISTORY_FRAMES].expand(-1, future, -1, -1)
     decoded = (ae.decode(held.reshape(-1, *held.shape[2:])) > 0).numpy().reshape(b, future, *rasters.shape[2:])

@@ -114,6 +114,13 @@ def trajectory_poses(scene: Scene, index: int | None, vocabulary: FloatArray | N
 
 
 @torch.no_grad()
+def encode_frames(autoencoder: Autoencoder, rasters: npt.NDArray[np.uint8]) -> torch.Tensor:
+    """Rasters ``[B, F, 6, H, W]`` uint8 -> latents ``[B, F, L, C]`` (every frame encoded in one batch)."""
+    b, f = rasters.shape[:2]
+    latents = autoencoder.encode(torch.from_numpy(rasters.reshape(b * f, *rasters.shape[2:])))
+    return latents.view(b, f, *latents.shape[1:])
+
+
 def imagine_rasters(
     autoencoder: Autoencoder, model: WorldModel, rasters: npt.NDArray[np.uint8], actions: FloatArray, steps: int,
     generator: torch.Generator | None = None, step_input: float | None = None,
@@ -121,9 +128,8 @@ def imagine_rasters(
     """Rasters ``[B, 12, 6, H, W]`` uint8 and actions ``[B, 12, 3]`` -> (imagined rasters ``[B, 8, 6, H, W]`` bool,
     imagined latents ``[B, 8, L, C]``, encoded true future latents ``[B, 8, L, C]``); ``step_input`` as in
     ``WorldModel.rollout``."""
-    b, f = rasters.shape[:2]
-    latents = autoencoder.encode(torch.from_numpy(rasters.reshape(b * f, *rasters.shape[2:])))
-    latents = latents.view(b, f, *latents.shape[1:])
+    b = rasters.shape[0]
+    latents = encode_frames(autoencoder, rasters)
     history = latents[:, :HISTORY_FRAMES]
     acts = torch.from_numpy(np.asarray(actions, dtype=np.float32)[:, :-1])
     future = model.rollout(history, acts, steps=steps, generator=generator, step_input=step_input)
