@@ -4,12 +4,13 @@
   ``((i + 1) * 0.5 s * |v|, 0, 0)`` with ``|v|`` the ego's current speed, built as float32 as NavSim does.
 * ``human`` — the logged human future.
 * ``pdm-closed`` — our PDM-Closed planner (``eval.pdm.closed``) sampled at 0.5 s; a scene whose reference already is
-  PDM-Closed's (``reference_kind == "pdm_closed"``, from ``prepare``) reuses it.
+  PDM-Closed's (``reference_kind == "pdm_closed"``, from ``prepare``) reuses it. ``build_submission`` plans the
+  other scenes in batches (``eval.pdm.closed.plan_many``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,7 +18,8 @@ import numpy as np
 
 from dreamerad_data.importers.submission import Submission, write_submission_table
 from dreamerad_data.scene import Scene
-from eval.pdm.closed import plan
+from eval.pdm.closed import plan, plan_many
+from eval.pdm.closed.planner import DEFAULT_BATCH_SIZE
 from eval.pdm.frames import global_to_ego
 from eval.pdm.inputs import (
     NUM_TRAJECTORY_POSES,
@@ -60,11 +62,40 @@ def sample_trajectory(inputs: SceneInputs, trajectory: EgoStates) -> FloatArray:
     return global_to_ego(inputs.initial_state[:3], trajectory.states[rows, :3])
 
 
+def _has_closed_reference(inputs: SceneInputs) -> bool:
+    """The scene's reference is a stored PDM-Closed trajectory long enough for 8 poses."""
+    return inputs.reference_kind == "pdm_closed" and inputs.reference.states.shape[0] > _STEPS_PER_POSE * 8
+
+
 def pdm_closed_poses(inputs: SceneInputs) -> FloatArray:
     """PDM-Closed's trajectory at 0.5 s -> [8, 3] ego-frame poses (the stored one for prepared scenes)."""
-    if inputs.reference_kind == "pdm_closed" and inputs.reference.states.shape[0] > _STEPS_PER_POSE * 8:
+    if _has_closed_reference(inputs):
         return sample_trajectory(inputs, inputs.reference)
     return sample_trajectory(inputs, plan(inputs).trajectory)
+
+
+def _pdm_closed_batched(
+    scenes: Iterable[Scene], batch_size: int = DEFAULT_BATCH_SIZE
+) -> Iterator[tuple[Scene, FloatArray]]:
+    """``pdm_closed_poses`` of every scene, in order; scenes without a stored reference planned ``batch_size`` at
+    a time."""
+    pending: list[Scene] = []
+
+    def flush() -> Iterator[tuple[Scene, FloatArray]]:
+        unplanned = [s.inputs for s in pending if not _has_closed_reference(s.inputs)]
+        plans = iter(plan_many(unplanned, batch_size=max(len(unplanned), 1)))
+        for scene in pending:
+            inputs = scene.inputs
+            trajectory = inputs.reference if _has_closed_reference(inputs) else next(plans).trajectory
+            yield scene, sample_trajectory(inputs, trajectory)
+
+    for scene in scenes:
+        pending.append(scene)
+        if len(pending) == batch_size:
+            yield from flush()
+            pending = []
+    if pending:
+        yield from flush()
 
 
 #: Agent name -> pose function (``SceneInputs`` -> [8, 3]).
@@ -96,9 +127,13 @@ def build_submission(name: str, scenes: Iterable[Scene]) -> Submission:
     """Run agent ``name`` on every scene; stage-2 scenes go to the second stage, the rest to the first."""
     first: dict[str, FloatArray] = {}
     second: dict[str, FloatArray] = {}
-    for scene in scenes:
+    if name == "pdm-closed":
+        results: Iterable[tuple[Scene, FloatArray]] = _pdm_closed_batched(scenes)
+    else:
+        results = ((scene, agent_poses(name, scene)) for scene in scenes)
+    for scene, poses in results:
         target = second if scene.identity.stage == 2 else first
-        target[scene.token] = agent_poses(name, scene)
+        target[scene.token] = poses
     return Submission(first_stage=first, second_stage=second, meta={"team_name": f"baseline {name}"})
 
 

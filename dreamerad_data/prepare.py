@@ -25,7 +25,8 @@ import numpy as np
 from dreamerad_data.scene import Scene
 from dreamerad_data.scene_shards import open_scene_shards, read_scenes, scene_writer
 from dreamerad_data.shards import prepare_output_directory
-from eval.pdm.closed import DEFAULT_CLOSED_CONFIG, ClosedConfig, ClosedPlan, plan
+from eval.pdm.closed import DEFAULT_CLOSED_CONFIG, ClosedConfig, ClosedPlan, plan, plan_many
+from eval.pdm.closed.planner import DEFAULT_BATCH_SIZE
 from eval.pdm.inputs import DRIVABLE_MAP_LAYERS, MapPolygons, Polygons, SceneInputs
 
 #: Rows per output shard unless told otherwise.
@@ -64,22 +65,44 @@ def prepared_inputs(inputs: SceneInputs, closed: ClosedPlan) -> SceneInputs:
     )
 
 
+def prepared_scene(scene: Scene, closed: ClosedPlan) -> Scene:
+    """``scene`` with its PDM-Closed plan ``closed`` applied (``prepared_inputs``), validated."""
+    prepared = dataclasses.replace(scene, inputs=prepared_inputs(scene.inputs, closed))
+    prepared.validate()
+    return prepared
+
+
 def prepare_reference(scene: Scene, config: ClosedConfig = DEFAULT_CLOSED_CONFIG) -> Scene:
     """The scene with the PDM-Closed reference (``reference_kind = "pdm_closed"``) and metric-cache map parts.
 
     Raises ``InputError`` (naming the token) when PDM-Closed cannot run: no lane graph, unknown route roadblocks,
     no on-route lane near the ego.
     """
-    closed = plan(scene.inputs, config)
-    prepared = dataclasses.replace(scene, inputs=prepared_inputs(scene.inputs, closed))
-    prepared.validate()
-    return prepared
+    return prepared_scene(scene, plan(scene.inputs, config))
 
 
-def prepare_all(scenes: Iterable[Scene], config: ClosedConfig = DEFAULT_CLOSED_CONFIG) -> Iterator[Scene]:
-    """``prepare_reference`` over many scenes, lazily."""
+def prepare_all(
+    scenes: Iterable[Scene],
+    config: ClosedConfig = DEFAULT_CLOSED_CONFIG,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+) -> Iterator[Scene]:
+    """``prepare_reference`` over many scenes, lazily and in order; PDM-Closed runs ``batch_size`` scenes at a
+    time (``eval.pdm.closed.plan_many``: the same plans, a fraction of the time per scene)."""
+    pending: list[Scene] = []
     for scene in scenes:
-        yield prepare_reference(scene, config)
+        pending.append(scene)
+        if len(pending) == batch_size:
+            yield from _prepare_batch(pending, config)
+            pending = []
+    if pending:
+        yield from _prepare_batch(pending, config)
+
+
+def _prepare_batch(scenes: list[Scene], config: ClosedConfig) -> Iterator[Scene]:
+    """``prepared_scene`` of every scene with one ``plan_many`` batch."""
+    plans = plan_many([scene.inputs for scene in scenes], config, batch_size=len(scenes))
+    for scene, closed in zip(scenes, plans, strict=True):
+        yield prepared_scene(scene, closed)
 
 
 @dataclass(frozen=True)
@@ -110,7 +133,7 @@ def prepare_directory(
     with scene_writer(directory, config, shard_size) as writer:
         bar = tqdm(read_scenes(source), total=total, desc="prepare", unit="scene", disable=not progress,
                    mininterval=0.5)
-        for scene in bar:
-            writer.write(prepare_reference(scene))
+        for scene in prepare_all(bar):
+            writer.write(scene)
             count += 1
     return PrepareResult(directory, count, len(writer.manifest.shards))

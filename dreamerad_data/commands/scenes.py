@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 import numpy as np
@@ -19,6 +21,9 @@ from dreamerad_data.scene import SPLITS, Scene
 from dreamerad_data.scene_shards import find_scene, iter_scene_tables, open_scene_shards, read_scenes, scene_writer
 from dreamerad_data.shards import prepare_output_directory
 from eval.pdm.inputs import AgentIndex, StateIndex
+
+if TYPE_CHECKING:
+    from dreamerad_data.synthetic import SynthConfig
 
 #: Rows per shard unless told otherwise.
 DEFAULT_SHARD_SIZE = 500
@@ -53,11 +58,11 @@ def synth(
     (``synthetic.generate_group``). Row r is row ``r % g`` of group ``r // g`` (g = group size), so any prefix of
     rows is deterministic and ``resume`` restarts inside a group by regenerating it and skipping the rows already
     written; the last group is cut short when ``n`` is not a multiple of g. With ``prepare`` (the default) every
-    row then gets what NavSim's metric caching computes (``dreamerad_data.prepare.prepare_reference``: the
+    row then gets what NavSim's metric caching computes (``dreamerad_data.prepare.prepare_all``, PDM-Closed batched: the
     PDM-Closed reference, the drivable map within the radius, the corrected route), so EP is normalised as on
     NavSim's leaderboard; without it the reference is the human future (``reference_kind = "human"``).
     """
-    from dreamerad_data.synthetic import SynthConfig, generate_group, group_size
+    from dreamerad_data.synthetic import SynthConfig
 
     if n < 1:
         raise ValueError(f"--n must be >= 1, got {n}")
@@ -66,7 +71,6 @@ def synth(
     if two_stage < 0:
         raise ValueError(f"--two-stage must be >= 0, got {two_stage}")
     config = SynthConfig()
-    size = group_size(split, two_stage)
     directory = prepare_output_directory(out, resume=resume, overwrite=overwrite)
     manifest_config = {
         "generator": "dreamerad_data.synthetic",
@@ -79,21 +83,33 @@ def synth(
     if two_stage:
         manifest_config["two_stage"] = two_stage
     manifest_config["prepare"] = prepare
-    if prepare:
-        from dreamerad_data.prepare import prepare_reference
     with scene_writer(directory, manifest_config, shard_size, resume=resume) as writer:
         start = writer.rows_done
         bar = tqdm(total=n, initial=start, desc="scenes synth", unit="scene", disable=not progress, mininterval=0.5)
-        row = start
-        while row < n:
-            group = generate_group(seed, row // size, split, config, two_stage)
-            for scene in group[row % size : row % size + n - row]:
-                scene.validate()
-                writer.write(prepare_reference(scene) if prepare else scene)
-                bar.update(1)
-                row += 1
+        rows = _synth_rows(seed, split, config, two_stage, start, n)
+        if prepare:
+            from dreamerad_data.prepare import prepare_all
+
+            rows = prepare_all(rows)
+        for scene in rows:
+            writer.write(scene)
+            bar.update(1)
         bar.close()
     return SynthResult(directory, writer.rows_done, n - start, len(writer.manifest.shards))
+
+
+def _synth_rows(seed: int, split: str, config: SynthConfig, two_stage: int, start: int, n: int) -> Iterator[Scene]:
+    """Rows ``start ... n - 1`` of the synthetic split, validated (groups regenerated from their seeds)."""
+    from dreamerad_data.synthetic import generate_group, group_size
+
+    size = group_size(split, two_stage)
+    row = start
+    while row < n:
+        group = generate_group(seed, row // size, split, config, two_stage)
+        for scene in group[row % size : row % size + n - row]:
+            scene.validate()
+            yield scene
+            row += 1
 
 
 #: Human sub-scores ``info`` reports (NavSim PDMResults names).

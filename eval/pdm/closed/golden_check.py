@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from eval.pdm.closed.golden import iter_records, record_to_inputs
-from eval.pdm.closed.planner import ClosedPlan, plan
+from eval.pdm.closed.planner import DEFAULT_BATCH_SIZE, ClosedPlan, plan, plan_many
 from eval.pdm.frames import normalize_angle
 from eval.pdm.inputs import FloatArray
 from eval.pdm.metrics.scorer import METRIC_NAMES
@@ -147,15 +147,33 @@ def check_closed_record(record: dict[str, Any]) -> ClosedRecordReport:
     return report
 
 
+def check_closed_records(records: list[dict[str, Any]]) -> list[ClosedRecordReport]:
+    """``check_closed_record`` of every record with one ``plan_many`` batch (the path metric caching takes); if
+    the batch raises, record by record, so that the failing scene is the one reported."""
+    try:
+        plans = list(plan_many([record_to_inputs(r) for r in records], batch_size=max(len(records), 1)))
+    except Exception:  # noqa: BLE001 - re-run one by one below to attribute the failure to its scene
+        return [check_closed_record(r) for r in records]
+    reports = []
+    for record, ours in zip(records, plans, strict=True):
+        report = ClosedRecordReport(scene=str(record["scene_id"]))
+        _compare(report, ours, record["outputs"])
+        reports.append(report)
+    return reports
+
+
 def run_closed_golden(path: str | Path, workers: int = 1) -> list[ClosedRecordReport]:
     """Check every record of a PDM-Closed golden file (in parallel over ``workers`` processes)."""
     records = list(iter_records(path))
     if not records:
         raise ValueError(f"{path}: no records")
-    if workers > 1:
+    chunks = [records[k : k + DEFAULT_BATCH_SIZE] for k in range(0, len(records), DEFAULT_BATCH_SIZE)]
+    if workers > 1:  # one chunk per worker at a time, so that each batch stays large
+        size = max(1, -(-len(records) // workers))
+        chunks = [records[k : k + size] for k in range(0, len(records), size)]
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            return list(pool.map(check_closed_record, records))
-    return [check_closed_record(r) for r in records]
+            return [report for reports in pool.map(check_closed_records, chunks) for report in reports]
+    return [report for chunk in chunks for report in check_closed_records(chunk)]
 
 
 def format_closed_report(reports: list[ClosedRecordReport], worst: int = 10) -> str:

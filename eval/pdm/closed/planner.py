@@ -10,18 +10,27 @@ heading non-zero). NavSim's metric caching never calls ``PDMEmergencyBrake``; ne
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
 from eval.pdm.closed.config import DEFAULT_CLOSED_CONFIG, ClosedConfig
 from eval.pdm.closed.drivable import StartingLane, drivable_map, drivable_subset, starting_lane
-from eval.pdm.closed.graph_search import dijkstra_lanes
+from eval.pdm.closed.graph_search import SearchResult, dijkstra_lanes
 from eval.pdm.closed.lane_map import LaneMap, build_lane_map
 from eval.pdm.closed.observation import Observation, build_observation, red_light_ids
 from eval.pdm.closed.path import make_path, offset_poses
-from eval.pdm.closed.proposals import Unrolled, extend_chosen, generate_proposals
-from eval.pdm.closed.route import correct_route, load_route
+from eval.pdm.closed.proposals import (
+    ProposalBatch,
+    SceneProposals,
+    Unrolled,
+    extend_chosen_rows,
+    proposal_batch,
+    scene_proposals,
+    unroll_proposals,
+)
+from eval.pdm.closed.route import RouteBlocks, correct_route, load_route
 from eval.pdm.closed.scoring import score_proposals
 from eval.pdm.geometry import ego_coords
 from eval.pdm.idm import target_velocities
@@ -34,9 +43,15 @@ from eval.pdm.inputs import (
     Route,
     SceneInputs,
     StrArray,
+    VehicleParameters,
 )
 from eval.pdm.metrics.scorer import ScoreResult
 from eval.pdm.simulate import SimulatorConfig, simulate_states
+from eval.pdm.simulate.validate import check_initial_state
+
+#: Scenes per ``plan_many`` batch: enough to pay numpy's and shapely's per-call cost once for many scenes, small
+#: enough that the padded per-batch arrays stay a few MB.
+DEFAULT_BATCH_SIZE = 64
 
 
 @dataclass(frozen=True)
@@ -91,19 +106,29 @@ def select_proposal(pdm_scores: FloatArray) -> int:
     return int(np.argmax(np.asarray(pdm_scores, dtype=np.float64)))
 
 
-def plan(
-    inputs: SceneInputs,
-    config: ClosedConfig = DEFAULT_CLOSED_CONFIG,
-    simulator_config: SimulatorConfig | None = None,
-) -> ClosedPlan:
-    """Run PDM-Closed on ``inputs`` (lane graph, map polygons, agents frame 0, traffic lights frame 0).
+@dataclass(frozen=True)
+class _Setup:
+    """One scene's planner state up to the proposals (everything ``plan`` computes per scene before unrolling)."""
 
-    Raises ``InputError`` when the scene has no lane graph, the route names unknown roadblocks or has no lane, or
-    no on-route lane is near the ego.
-    """
-    simulator_config = SimulatorConfig() if simulator_config is None else simulator_config
+    inputs: SceneInputs
+    lane_map: LaneMap
+    raw_route: RouteBlocks
+    route: RouteBlocks
+    observation: Observation
+    start: StartingLane
+    target_block: int
+    search: SearchResult
+    centerline: FloatArray
+    drivable: MapPolygons
+    speed_limit_mps: float | None
+    proposals: SceneProposals
+
+
+def _setup(inputs: SceneInputs, config: ClosedConfig) -> _Setup:
+    """Steps 1-5 of one scene: route correction, drivable map, observation, starting lane, centreline, paths and
+    target speeds, and the proposals' per-scene inputs."""
     token = inputs.token
-    state = np.asarray(inputs.initial_state, dtype=np.float64)
+    state = check_initial_state(inputs.initial_state, token)
     vehicle = inputs.vehicle
     lane_map = build_lane_map(inputs)
     # 1. Route correction and the route dictionaries.
@@ -133,48 +158,134 @@ def plan(
     if centerline.shape[0] < 2:
         raise InputError("lanes.baseline_vertices", "the centreline has fewer than 2 vertices", token)
     paths = (make_path(centerline),) + tuple(make_path(offset_poses(centerline, o)) for o in config.lateral_offsets_m)
-    # 5. IDM proposals with the starting lane's speed limit.
+    # 5. IDM targets from the starting lane's speed limit; corridors and the objects in them.
     limit = float(lane_map.lane_speed_limit_mps[start.lane])
     speed_limit = None if np.isnan(limit) else limit
     targets = target_velocities(speed_limit, np.asarray(config.idm.speed_limit_fractions),
                                 config.idm.fallback_target_velocity_mps)
-    unrolled, ctx = generate_proposals(paths, state, targets, observation, vehicle, config)
-    # 6. Simulate and score; 7. argmax (first maximum) and the 5 s extension.
+    proposals = scene_proposals(paths, state, targets, observation, vehicle, config)
+    return _Setup(inputs, lane_map, raw_route, route, observation, start, target_block, search, centerline,
+                  drivable_subset(inputs.map, dmap), speed_limit, proposals)
+
+
+def _simulate(setups: list[_Setup], batch: ProposalBatch, config: ClosedConfig,
+              simulator_config: SimulatorConfig) -> FloatArray:
+    """Step 6 for every scene of ``batch`` in one simulator call -> [R, 41, 11]; on bad input the scenes are
+    simulated one by one so that the error names the scene."""
     num_states = config.proposal_num_poses + 1
-    proposal_states = np.zeros(unrolled.poses.shape[:1] + (num_states, STATE_SIZE))
-    proposal_states[..., :3] = unrolled.poses[:, :num_states]
-    simulated = simulate_states(state, proposal_states, vehicle, simulator_config, token)
-    drivable = drivable_subset(inputs.map, dmap)
-    scores = score_proposals(inputs, simulated, observation, centerline, route, lane_map, drivable, config)
-    chosen = select_proposal(scores.pdm_score[:, -1])
-    extend_chosen(unrolled, ctx, chosen)
+    proposal_states = np.zeros(batch.poses.shape[:1] + (num_states, STATE_SIZE))
+    proposal_states[..., :3] = batch.poses[:, :num_states]
+    initial = np.stack([s.inputs.initial_state for s in setups]).astype(np.float64)[batch.row_scene]
+    try:
+        return simulate_states(initial, proposal_states, batch.vehicle, simulator_config)
+    except InputError:
+        rows = batch.row_offset
+        return np.concatenate([
+            simulate_states(s.inputs.initial_state, proposal_states[rows[k] : rows[k + 1]], batch.vehicle,
+                            simulator_config, s.inputs.token)
+            for k, s in enumerate(setups)
+        ])
+
+
+def _plan_batch(setups: list[_Setup], config: ClosedConfig, simulator_config: SimulatorConfig) -> list[ClosedPlan]:
+    """Steps 5-7 for scenes sharing one vehicle: one unrolling and one simulation over all their proposals, then
+    scoring per scene, ``argmax`` and one extension of every chosen proposal."""
+    batch = proposal_batch(tuple(s.proposals for s in setups), setups[0].inputs.vehicle, config)
+    unroll_proposals(batch)
+    simulated = _simulate(setups, batch, config, simulator_config)
+    scores, chosen = [], []
+    for k, s in enumerate(setups):
+        rows = slice(int(batch.row_offset[k]), int(batch.row_offset[k + 1]))
+        result = score_proposals(s.inputs, simulated[rows], s.observation, s.centerline, s.route, s.lane_map,
+                                 s.drivable, config)
+        scores.append(result)
+        chosen.append(select_proposal(result.pdm_score[:, -1]))
+    extend_chosen_rows(batch, np.array(chosen, dtype=np.int64))
+    return [_closed_plan(s, batch.unrolled(k), simulated[batch.row_offset[k] : batch.row_offset[k + 1]], scores[k],
+                         chosen[k], config)
+            for k, s in enumerate(setups)]
+
+
+def _closed_plan(s: _Setup, unrolled: Unrolled, simulated: FloatArray, scores: ScoreResult, chosen: int,
+                 config: ClosedConfig) -> ClosedPlan:
+    """The ``ClosedPlan`` of one scene from its setup and its rows of the batch."""
+    lane_map, inputs = s.lane_map, s.inputs
     traj_states = np.zeros((config.trajectory_num_poses + 1, STATE_SIZE))
     traj_states[:, :3] = unrolled.poses[chosen]
     step_us = round(config.interval_s * 1e6)
     times = inputs.time_us + step_us * np.arange(config.trajectory_num_poses + 1, dtype=np.int64)
+    start = s.start
     return ClosedPlan(
-        token=token,
+        token=inputs.token,
         trajectory=EgoStates(times, traj_states),
-        centerline=centerline,
-        centerline_lane_ids=lane_map.lane_ids[list(search.path)],
-        path_found=search.found,
-        target_roadblock_id=str(lane_map.block_ids[target_block]),
+        centerline=s.centerline,
+        centerline_lane_ids=lane_map.lane_ids[list(s.search.path)],
+        path_found=s.search.found,
+        target_roadblock_id=str(lane_map.block_ids[s.target_block]),
         starting_lane_id=str(lane_map.lane_ids[start.lane]),
-        starting_lane_candidates=lane_map.lane_ids[start.candidates] if start.candidates.size else lane_map.lane_ids[:0],
+        starting_lane_candidates=(lane_map.lane_ids[start.candidates] if start.candidates.size
+                                  else lane_map.lane_ids[:0]),
         starting_lane_heading_errors_rad=start.heading_errors_rad,
-        starting_lane_speed_limit_mps=speed_limit,
-        route_roadblock_ids=lane_map.block_ids[route.blocks],
-        route_lane_ids=route_lane_ids,
-        red_light_lane_ids=lane_map.lane_ids[raw_route.lanes],
-        drivable_map=drivable,
-        target_velocities_mps=targets,
+        starting_lane_speed_limit_mps=s.speed_limit_mps,
+        route_roadblock_ids=lane_map.block_ids[s.route.blocks],
+        route_lane_ids=lane_map.lane_ids[s.route.lanes],
+        red_light_lane_ids=lane_map.lane_ids[s.raw_route.lanes],
+        drivable_map=s.drivable,
+        target_velocities_mps=s.proposals.targets_mps,
         unrolled=unrolled,
         simulated_states=simulated,
         scores=scores,
         chosen=chosen,
-        observation_tokens=observation.tokens,
-        collided_tokens=observation.collided_tokens,
+        observation_tokens=s.observation.tokens,
+        collided_tokens=s.observation.collided_tokens,
     )
+
+
+def plan_many(
+    scenes: Iterable[SceneInputs],
+    config: ClosedConfig = DEFAULT_CLOSED_CONFIG,
+    simulator_config: SimulatorConfig | None = None,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+) -> Iterator[ClosedPlan]:
+    """PDM-Closed on every scene of ``scenes``, in order: the same plans as ``plan`` scene by scene, with the IDM
+    unrolling, the simulation and the extension run once per ``batch_size`` scenes (grouped by vehicle) instead
+    of once per scene. Scoring stays per scene. Raises ``InputError`` naming the scene as ``plan`` does."""
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+    simulator_config = SimulatorConfig() if simulator_config is None else simulator_config
+    chunk: list[_Setup] = []
+    for inputs in scenes:
+        chunk.append(_setup(inputs, config))
+        if len(chunk) == batch_size:
+            yield from _plan_chunk(chunk, config, simulator_config)
+            chunk = []
+    if chunk:
+        yield from _plan_chunk(chunk, config, simulator_config)
+
+
+def _plan_chunk(chunk: list[_Setup], config: ClosedConfig, simulator_config: SimulatorConfig) -> list[ClosedPlan]:
+    """``_plan_batch`` per vehicle of ``chunk``, the plans back in ``chunk`` order."""
+    groups: dict[VehicleParameters, list[int]] = {}
+    for k, s in enumerate(chunk):
+        groups.setdefault(s.inputs.vehicle, []).append(k)
+    plans: list[ClosedPlan | None] = [None] * len(chunk)
+    for members in groups.values():
+        for k, closed in zip(members, _plan_batch([chunk[k] for k in members], config, simulator_config)):
+            plans[k] = closed
+    return plans
+
+
+def plan(
+    inputs: SceneInputs,
+    config: ClosedConfig = DEFAULT_CLOSED_CONFIG,
+    simulator_config: SimulatorConfig | None = None,
+) -> ClosedPlan:
+    """Run PDM-Closed on ``inputs`` (lane graph, map polygons, agents frame 0, traffic lights frame 0).
+
+    Raises ``InputError`` when the scene has no lane graph, the route names unknown roadblocks or has no lane, or
+    no on-route lane is near the ego.
+    """
+    return next(plan_many([inputs], config, simulator_config, batch_size=1))
 
 
 def with_reference(inputs: SceneInputs, closed: ClosedPlan) -> SceneInputs:
@@ -183,4 +294,14 @@ def with_reference(inputs: SceneInputs, closed: ClosedPlan) -> SceneInputs:
     return dataclasses.replace(inputs, reference=closed.trajectory, reference_kind="pdm_closed")
 
 
-__all__ = ["ClosedPlan", "Observation", "StartingLane", "centerline_poses", "plan", "select_proposal", "with_reference"]
+__all__ = [
+    "DEFAULT_BATCH_SIZE",
+    "ClosedPlan",
+    "Observation",
+    "StartingLane",
+    "centerline_poses",
+    "plan",
+    "plan_many",
+    "select_proposal",
+    "with_reference",
+]

@@ -6,6 +6,10 @@ Shape letters: ``P`` proposals (= paths x policies), ``T`` steps incl. t = 0 (51
 NavSim's quirks are kept: the leader is searched at even steps only (step 1 copies the zero row of step 0); within a
 path and step the 5 policies share one leader buffer, so a field a proposal does not write keeps the previous
 proposal's value; the corridor is built once per path.
+
+The unrolling runs over a ``ProposalBatch`` of one or many scenes (``R`` rows in scene order): every step is the
+same row-wise arithmetic, so one batch of many scenes gives each scene's numbers bit for bit and pays the per-call
+cost of numpy and shapely once per step instead of once per scene and step.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from eval.pdm.closed.path import (
 from eval.pdm.frames import normalize_angle
 from eval.pdm.geometry import ObjectArray
 from eval.pdm.idm import idm_step
-from eval.pdm.inputs import FloatArray, IntArray, VehicleParameters
+from eval.pdm.inputs import BoolArray, FloatArray, IntArray, VehicleParameters
 
 #: Leader array columns (NavSim ``LeadingAgentIndex``): progress [m], velocity [m/s], rear length [m].
 LEAD_PROGRESS, LEAD_VELOCITY, LEAD_LENGTH_REAR = 0, 1, 2
@@ -46,19 +50,6 @@ class Unrolled:
     lateral_idx: IntArray
     longitudinal_idx: IntArray
     targets_mps: FloatArray
-
-
-@dataclass(frozen=True)
-class _Context:
-    """Per-scene pieces the leader search reads (paths, corridors, observation, vehicle)."""
-
-    paths: tuple[Path, ...]
-    corridors: tuple[object, ...]
-    table: CorridorTable
-    stack: PathStack
-    observation: Observation
-    vehicle: VehicleParameters
-    config: ClosedConfig
 
 
 def proposal_indices(num_paths: int, num_policies: int) -> tuple[IntArray, IntArray]:
@@ -112,15 +103,175 @@ def corridor_table(paths: tuple[Path, ...], corridors: tuple[object, ...], obser
 
 
 @dataclass(frozen=True)
+class SceneProposals:
+    """One scene's inputs of the unrolling, built once: ``paths`` (``L``), their driving ``corridors``, the
+    corridor ``table``, the ``observation``, ``targets_mps: [K]``, and the start on each path: ``progress0_m: [L]``
+    (the rear axle's projection) and ``poses0: [L, 3]``; ``speed0_mps`` the ego speed."""
+
+    paths: tuple[Path, ...]
+    corridors: tuple[object, ...]
+    table: CorridorTable
+    observation: Observation
+    targets_mps: FloatArray
+    progress0_m: FloatArray
+    poses0: FloatArray
+    speed0_mps: float
+
+    @property
+    def num_proposals(self) -> int:
+        """``P = L * K``."""
+        return len(self.paths) * self.targets_mps.shape[0]
+
+
+def scene_proposals(
+    paths: tuple[Path, ...],
+    initial_state: FloatArray,
+    targets_mps: FloatArray,
+    observation: Observation,
+    vehicle: VehicleParameters,
+    config: ClosedConfig,
+) -> SceneProposals:
+    """The per-scene part of ``PDMGenerator.generate_proposals``: start projections, corridors (max target speed x
+    5 s from the start), and the objects in them. ``initial_state: [11]`` rear axle; ``targets_mps: [K]``."""
+    targets = np.asarray(targets_mps, dtype=np.float64)
+    max_target = float(np.max(targets))
+    progress0 = np.array([float(project(path, initial_state[None, :2])[0]) for path in paths])
+    poses0 = np.stack([interpolate_poses(path, progress0[k : k + 1], config.path_min_distance_m)[0]
+                       for k, path in enumerate(paths)])
+    corridors = tuple(driving_corridor(path, float(progress0[k]), max_target, vehicle, config)
+                      for k, path in enumerate(paths))
+    table = corridor_table(tuple(paths), corridors, observation, config.strtree_node_capacity)
+    return SceneProposals(tuple(paths), corridors, table, observation, targets, progress0, poses0,
+                          float(initial_state[3]))
+
+
+@dataclass(frozen=True)
+class _MapTable:
+    """Occupancy map ``m``'s corridor table over a batch of ``S`` scenes (``G`` paths), padded to ``C`` columns:
+    ``progress: [G, C]`` (-inf = padding or another corridor), ``cols: [S, C]`` the scene's observation columns
+    (padding 0), ``polygons: [S, C]`` their polygons (padding None)."""
+
+    progress: FloatArray
+    cols: IntArray
+    polygons: ObjectArray
+
+
+@dataclass(frozen=True)
+class ProposalBatch:
+    """The unrolling of ``S`` scenes' proposals at once (one vehicle, one config): global rows ``R = sum P_s`` in
+    scene order, global paths ``G = sum L_s``. ``row_offset, path_offset: [S + 1]``; ``row_scene, row_path: [R]``
+    (global path index), ``row_targets_mps: [R]``; ``stack`` every path padded to one vertex count; ``maps`` one
+    ``_MapTable`` per occupancy map; the scenes' observation columns concatenated at ``col_offset: [S]`` into
+    ``headings``, ``is_agent_class``, ``speed_mps``, with ``num_objects: [S]`` (columns from it on are red lights).
+    ``poses, idm, lead: [R, T, ...]`` are the ``Unrolled`` arrays of every row, filled in place."""
+
+    scenes: tuple[SceneProposals, ...]
+    vehicle: VehicleParameters
+    config: ClosedConfig
+    row_offset: IntArray
+    path_offset: IntArray
+    row_scene: IntArray
+    row_path: IntArray
+    row_longitudinal: IntArray
+    row_targets_mps: FloatArray
+    stack: PathStack
+    maps: tuple[_MapTable, ...]
+    col_offset: IntArray
+    num_objects: IntArray
+    headings: FloatArray
+    is_agent_class: BoolArray
+    speed_mps: FloatArray
+    poses: FloatArray
+    idm: FloatArray
+    lead: FloatArray
+
+    def unrolled(self, s: int) -> Unrolled:
+        """Scene ``s``'s ``Unrolled`` (copies of its rows, scene-local path indices)."""
+        rows = slice(int(self.row_offset[s]), int(self.row_offset[s + 1]))
+        scene = self.scenes[s]
+        return Unrolled(self.poses[rows].copy(), self.idm[rows].copy(), self.lead[rows].copy(),
+                        self.row_path[rows] - self.path_offset[s], self.row_longitudinal[rows].copy(),
+                        scene.targets_mps)
+
+
+def _map_tables(scenes: tuple[SceneProposals, ...], path_offset: IntArray) -> tuple[_MapTable, ...]:
+    """Each occupancy map's corridor tables of ``scenes`` stacked (see ``_MapTable``)."""
+    num_maps = len(scenes[0].table.cols)
+    if any(len(s.table.cols) != num_maps for s in scenes):
+        raise ValueError("scenes of one batch need the same number of occupancy maps (one ClosedConfig)")
+    tables = []
+    for m in range(num_maps):
+        width = max(s.table.cols[m].shape[0] for s in scenes)
+        progress = np.full((int(path_offset[-1]), width), -np.inf)
+        cols = np.zeros((len(scenes), width), dtype=np.int64)
+        polygons = np.full((len(scenes), width), None, dtype=object)
+        for s, scene in enumerate(scenes):
+            n = scene.table.cols[m].shape[0]
+            progress[path_offset[s] : path_offset[s + 1], :n] = scene.table.progress[m]
+            cols[s, :n] = scene.table.cols[m]
+            polygons[s, :n] = scene.observation.polygons[m][scene.table.cols[m]]
+        tables.append(_MapTable(progress, cols, polygons))
+    return tuple(tables)
+
+
+def proposal_batch(scenes: tuple[SceneProposals, ...], vehicle: VehicleParameters,
+                   config: ClosedConfig) -> ProposalBatch:
+    """Stack ``scenes`` into one batch, step 0 filled (the start projections and the ego speed)."""
+    if not scenes:
+        raise ValueError("a proposal batch needs at least one scene")
+    num_p = np.array([s.num_proposals for s in scenes], dtype=np.int64)
+    num_l = np.array([len(s.paths) for s in scenes], dtype=np.int64)
+    row_offset = np.concatenate([[0], np.cumsum(num_p)])
+    path_offset = np.concatenate([[0], np.cumsum(num_l)])
+    row_path, row_longitudinal, row_targets, row_scene = [], [], [], []
+    for s, scene in enumerate(scenes):
+        lateral, longitudinal = proposal_indices(len(scene.paths), scene.targets_mps.shape[0])
+        row_path.append(lateral + path_offset[s])
+        row_longitudinal.append(longitudinal)
+        row_targets.append(scene.targets_mps[longitudinal])
+        row_scene.append(np.full(lateral.shape[0], s, dtype=np.int64))
+    observations = [s.observation for s in scenes]
+    num_cols = np.array([o.headings.shape[0] for o in observations], dtype=np.int64)
+    num_r, num_t = int(row_offset[-1]), config.trajectory_num_poses + 1
+    batch = ProposalBatch(
+        scenes=tuple(scenes),
+        vehicle=vehicle,
+        config=config,
+        row_offset=row_offset,
+        path_offset=path_offset,
+        row_scene=np.concatenate(row_scene),
+        row_path=np.concatenate(row_path),
+        row_longitudinal=np.concatenate(row_longitudinal),
+        row_targets_mps=np.concatenate(row_targets),
+        stack=stack_paths(tuple(p for s in scenes for p in s.paths)),
+        maps=_map_tables(tuple(scenes), path_offset),
+        col_offset=np.concatenate([[0], np.cumsum(num_cols)[:-1]]).astype(np.int64),
+        num_objects=np.array([o.agent_rows.shape[0] for o in observations], dtype=np.int64),
+        headings=np.concatenate([o.headings for o in observations]),
+        is_agent_class=np.concatenate([o.is_agent_class for o in observations]),
+        speed_mps=np.concatenate([o.speed_mps for o in observations]),
+        poses=np.zeros((num_r, num_t, 3)),
+        idm=np.zeros((num_r, num_t, 2)),
+        lead=np.zeros((num_r, num_t, 3)),
+    )
+    local = batch.row_path - path_offset[batch.row_scene]
+    batch.idm[:, 0, 0] = np.concatenate([s.progress0_m for s in scenes])[batch.row_path]
+    batch.idm[:, 0, 1] = np.array([s.speed0_mps for s in scenes])[batch.row_scene]
+    batch.poses[:, 0] = np.concatenate([s.poses0 for s in scenes])[path_offset[batch.row_scene] + local]
+    return batch
+
+
+@dataclass(frozen=True)
 class _Rows:
-    """Per-call constants of the proposals being unrolled (hoisted out of the step loop): ``rows`` a slice of the
-    proposal axis, ``lateral: [R]`` path index, ``targets_mps: [R]``, the rows' padded path arrays
+    """Per-call constants of the rows being unrolled (hoisted out of the step loop): ``rows: [R]`` batch rows,
+    ``scene: [R]``, ``lateral: [R]`` global path index, ``targets_mps: [R]``, the rows' padded path arrays
     ``progress_m: [R, V]`` / ``unwrapped: [R, V, 3]`` / ``last: [R]`` (vertex count - 1) / ``length_m: [R]``,
     ``flat_offset: [R]`` (row start in the flattened ``[R * V]`` path arrays), ``slope_flat: [R * V, 3]`` the
     interpolation slope of the segment starting at each vertex (``interp1d``'s ``(y_hi - y_lo) / (x_hi - x_lo)``,
     computed once instead of per step), and ``arange: [R]``."""
 
-    rows: slice
+    rows: IntArray
+    scene: IntArray
     lateral: IntArray
     lateral_list: list[int]
     targets_mps: FloatArray
@@ -135,27 +286,26 @@ class _Rows:
     slope_flat: FloatArray
 
 
-def _rows(ctx: _Context, u: Unrolled, start: int, stop: int) -> _Rows:
-    """The constants of proposals ``start:stop`` for ``_step``."""
-    lateral = u.lateral_idx[start:stop]
-    stack = ctx.stack
-    progress = stack.progress_m[lateral]
-    unwrapped = stack.unwrapped[lateral]
-    num_v = progress.shape[1]
+def _rows(b: ProposalBatch, rows: IntArray) -> _Rows:
+    """The constants of batch ``rows`` for ``_step``."""
+    lateral = b.row_path[rows]
+    progress = b.stack.progress_m[lateral]
+    unwrapped = b.stack.unwrapped[lateral]
+    num_r, num_v = progress.shape
     slope = np.zeros_like(unwrapped)
     if num_v > 1:
         with np.errstate(invalid="ignore", divide="ignore"):  # padding (inf - inf) and repeated vertices
             slope[:, :-1] = (unwrapped[:, 1:] - unwrapped[:, :-1]) / (progress[:, 1:] - progress[:, :-1])[..., None]
-    return _Rows(slice(start, stop), lateral, lateral.tolist(), u.targets_mps[u.longitudinal_idx[start:stop]],
-                 progress, unwrapped, stack.count[lateral] - 1, stack.length_m[lateral], np.arange(stop - start),
-                 progress.reshape(-1), unwrapped.reshape(-1, 3), np.arange(stop - start) * num_v,
-                 slope.reshape(-1, 3))
+    return _Rows(rows, b.row_scene[rows], lateral, lateral.tolist(), b.row_targets_mps[rows], progress, unwrapped,
+                 b.stack.count[lateral] - 1, b.stack.length_m[lateral], np.arange(num_r), progress.reshape(-1),
+                 unwrapped.reshape(-1, 3), np.arange(num_r) * num_v, slope.reshape(-1, 3))
 
 
-def _navsim_first(ctx: _Context, lateral: int, m: int, tied_cols: IntArray) -> int:
-    """Among equally near objects, the one NavSim meets first: order of the STRtree of map ``m`` alone."""
-    tree = shapely.STRtree(ctx.observation.polygons[m], node_capacity=ctx.config.strtree_node_capacity)
-    order = np.asarray(tree.query(ctx.corridors[lateral], predicate="intersects"), dtype=np.int64).tolist()
+def _navsim_first(scene: SceneProposals, lateral: int, m: int, tied_cols: IntArray, node_capacity: int) -> int:
+    """Among equally near objects, the one NavSim meets first: order of the STRtree of map ``m`` alone
+    (``lateral`` the scene's own path index)."""
+    tree = shapely.STRtree(scene.observation.polygons[m], node_capacity=node_capacity)
+    order = np.asarray(tree.query(scene.corridors[lateral], predicate="intersects"), dtype=np.int64).tolist()
     return min(tied_cols.tolist(), key=order.index)
 
 
@@ -175,48 +325,53 @@ def _ego_footprints(poses: FloatArray, vehicle: VehicleParameters) -> ObjectArra
     return shapely.polygons(ring)
 
 
-def _update_leaders(ctx: _Context, u: Unrolled, r: _Rows, time_idx: int) -> None:
-    """``_update_leading_agents`` at step ``time_idx`` for proposals ``r.rows`` (in place); rows sharing a path
+def _update_leaders(b: ProposalBatch, r: _Rows, time_idx: int) -> None:
+    """``_update_leading_agents`` at step ``time_idx`` for rows ``r.rows`` (in place); rows sharing a path
     share one leader buffer, visited in proposal order."""
     rows = r.rows
-    if time_idx % ctx.config.leading_agent_update_rate != 0:
-        u.lead[rows, time_idx] = u.lead[rows, time_idx - 1]
+    if time_idx % b.config.leading_agent_update_rate != 0:
+        b.lead[rows, time_idx] = b.lead[rows, time_idx - 1]
         return
-    obs = ctx.observation
-    m = obs.map_index(time_idx)
-    cols = ctx.table.cols[m]
-    current = u.idm[rows, time_idx - 1, 0]
+    m = time_idx // b.config.observation_sample_res  # Observation.map_index
+    table = b.maps[m]
+    current = b.idm[rows, time_idx - 1, 0]
     num = r.arange.shape[0]
     has_ahead_list = [False] * num
     reached = current.tolist()
     velocity_list = [0.0] * num
     object_list = [False] * num
-    if cols.size:
+    if table.progress.shape[1]:
         # Objects in the row's corridor whose centroid projects ahead of it; the nearest by polygon distance.
-        ahead = ctx.table.progress[m][r.lateral] > current[:, None]  # -inf (other corridor) -> False
+        ahead = table.progress[r.lateral] > current[:, None]  # -inf (other corridor, padding) -> False
         has_ahead = ahead.any(axis=1)
         if has_ahead.any():
-            poses = u.poses[rows, time_idx - 1]
+            poses = b.poses[rows, time_idx - 1]
             pair_row, pair_col = np.nonzero(ahead)  # distances only where an object is ahead (the rest are masked)
-            ego_polys = _ego_footprints(poses, ctx.vehicle)
+            searching = np.flatnonzero(has_ahead)
+            ego_polys = np.empty(num, dtype=object)
+            ego_polys[searching] = _ego_footprints(poses[searching], b.vehicle)
             masked = np.full(ahead.shape, np.inf)
-            masked[pair_row, pair_col] = shapely.distance(ego_polys[pair_row], obs.polygons[m][cols[pair_col]])
+            masked[pair_row, pair_col] = shapely.distance(ego_polys[pair_row],
+                                                          table.polygons[r.scene[pair_row], pair_col])
             j = np.argmin(masked, axis=1)
             nearest_dist = masked[r.arange, j]
-            nearest_col = cols[j]
+            nearest_col = table.cols[r.scene, j]
             for k in np.flatnonzero(has_ahead & ((masked == nearest_dist[:, None]).sum(axis=1) > 1)):
-                nearest_col[k] = _navsim_first(ctx, r.lateral_list[k], m, cols[masked[k] == nearest_dist[k]])
-            is_object = has_ahead & (nearest_col < obs.agent_rows.shape[0])
+                s = int(r.scene[k])
+                tied = table.cols[s][masked[k] == nearest_dist[k]]
+                nearest_col[k] = _navsim_first(b.scenes[s], r.lateral_list[k] - int(b.path_offset[s]), m, tied,
+                                               b.config.strtree_node_capacity)
+            is_object = has_ahead & (nearest_col < b.num_objects[r.scene])
             if is_object.any():
-                col = np.where(is_object, nearest_col, 0)
-                rel = normalize_angle(obs.headings[col] - poses[:, 2])
-                velocity_list = np.where(obs.is_agent_class[col], np.cos(rel) * obs.speed_mps[col], 0.0).tolist()
+                col = np.where(is_object, nearest_col + b.col_offset[r.scene], 0)
+                rel = normalize_angle(b.headings[col] - poses[:, 2])
+                velocity_list = np.where(b.is_agent_class[col], np.cos(rel) * b.speed_mps[col], 0.0).tolist()
             has_ahead_list = has_ahead.tolist()
             object_list = is_object.tolist()
             reached = (current + nearest_dist).tolist()  # inf where nothing is ahead (not read)
     # One buffer per path and step, written proposal by proposal (fields not written carry over).
-    half_length = ctx.vehicle.length_m / 2
-    lengths = ctx.stack.length_m.tolist()
+    half_length = b.vehicle.length_m / 2
+    lengths = b.stack.length_m.tolist()
     buffers = []
     previous_lateral = -1
     progress_b = velocity_b = rear_b = 0.0
@@ -232,7 +387,7 @@ def _update_leaders(ctx: _Context, u: Unrolled, r: _Rows, time_idx: int) -> None
         else:
             progress_b, rear_b = lengths[lat], half_length
         buffers.append((progress_b, velocity_b, rear_b))
-    u.lead[rows, time_idx] = buffers
+    b.lead[rows, time_idx] = buffers
 
 
 def _interpolate_rows(r: _Rows, distances_m: FloatArray, min_distance_m: float) -> FloatArray:
@@ -255,31 +410,45 @@ def _interpolate_rows(r: _Rows, distances_m: FloatArray, min_distance_m: float) 
     return out
 
 
-def _step(ctx: _Context, u: Unrolled, r: _Rows, time_idx: int, with_pose: bool) -> None:
-    """Leader, IDM and (``with_pose``) pose update of proposals ``r.rows`` at ``time_idx`` (all paths at once)."""
-    _update_leaders(ctx, u, r, time_idx)
-    prev = u.idm[r.rows, time_idx - 1]
-    lead = u.lead[r.rows, time_idx]
+def _step(b: ProposalBatch, r: _Rows, time_idx: int, with_pose: bool) -> None:
+    """Leader, IDM and (``with_pose``) pose update of rows ``r.rows`` at ``time_idx`` (all paths at once)."""
+    _update_leaders(b, r, time_idx)
+    prev = b.idm[r.rows, time_idx - 1]
+    lead = b.lead[r.rows, time_idx]
     x, v = idm_step(prev[:, 0], prev[:, 1], lead[:, LEAD_PROGRESS], lead[:, LEAD_VELOCITY], lead[:, LEAD_LENGTH_REAR],
-                    r.targets_mps, ctx.config.interval_s, ctx.config.idm)
-    u.idm[r.rows, time_idx, 0] = x
-    u.idm[r.rows, time_idx, 1] = v
+                    r.targets_mps, b.config.interval_s, b.config.idm)
+    b.idm[r.rows, time_idx, 0] = x
+    b.idm[r.rows, time_idx, 1] = v
     if with_pose:
-        u.poses[r.rows, time_idx] = _interpolate_rows(r, x, ctx.config.path_min_distance_m)
+        b.poses[r.rows, time_idx] = _interpolate_rows(r, x, b.config.path_min_distance_m)
 
 
-def _unroll(ctx: _Context, u: Unrolled, r: _Rows, first: int, last: int) -> None:
-    """Steps ``first ... last`` of proposals ``r.rows``. Only the leader search reads poses (of the step before a
+def _unroll(b: ProposalBatch, r: _Rows, first: int, last: int) -> None:
+    """Steps ``first ... last`` of rows ``r.rows``. Only the leader search reads poses (of the step before a
     search step), so only those are interpolated inside the loop; the others follow in one batch at the end."""
-    rate = ctx.config.leading_agent_update_rate
+    rate = b.config.leading_agent_update_rate
     deferred = []
     for time_idx in range(first, last + 1):
         with_pose = time_idx < last and (time_idx + 1) % rate == 0
-        _step(ctx, u, r, time_idx, with_pose)
+        _step(b, r, time_idx, with_pose)
         if not with_pose:
             deferred.append(time_idx)
     if deferred:
-        u.poses[r.rows, deferred] = _interpolate_rows(r, u.idm[r.rows][:, deferred, 0], ctx.config.path_min_distance_m)
+        cells = np.ix_(r.rows, deferred)
+        b.poses[cells] = _interpolate_rows(r, b.idm[cells][..., 0], b.config.path_min_distance_m)
+
+
+def unroll_proposals(b: ProposalBatch) -> None:
+    """``PDMGenerator.generate_proposals`` for every scene of ``b``: every policy on every path over the
+    proposal horizon (in place)."""
+    _unroll(b, _rows(b, np.arange(b.row_path.shape[0])), 1, b.config.proposal_num_poses)
+
+
+def extend_chosen_rows(b: ProposalBatch, chosen: IntArray) -> None:
+    """``PDMGenerator.generate_trajectory`` for every scene: its proposal ``chosen[s]`` alone, unrolled to the
+    trajectory horizon (in place)."""
+    rows = b.row_offset[:-1] + np.asarray(chosen, dtype=np.int64)
+    _unroll(b, _rows(b, rows), b.config.proposal_num_poses + 1, b.config.trajectory_num_poses)
 
 
 def generate_proposals(
@@ -289,33 +458,20 @@ def generate_proposals(
     observation: Observation,
     vehicle: VehicleParameters,
     config: ClosedConfig,
-) -> tuple[Unrolled, _Context]:
-    """``PDMGenerator.generate_proposals``: every policy on every path over the proposal horizon.
+) -> tuple[Unrolled, ProposalBatch]:
+    """``PDMGenerator.generate_proposals`` of one scene: every policy on every path over the proposal horizon.
 
     ``initial_state: [11]`` rear axle; ``targets_mps: [K]``. Returns the unrolled arrays (``T`` = trajectory
-    steps + 1, filled up to the proposal horizon) and the context ``extend_chosen`` continues with.
+    steps + 1, filled up to the proposal horizon) and the batch ``extend_chosen`` continues with.
     """
-    num_k = targets_mps.shape[0]
-    lateral, longitudinal = proposal_indices(len(paths), num_k)
-    num_p, num_t = lateral.shape[0], config.trajectory_num_poses + 1
-    u = Unrolled(np.zeros((num_p, num_t, 3)), np.zeros((num_p, num_t, 2)), np.zeros((num_p, num_t, 3)),
-                 lateral, longitudinal, np.asarray(targets_mps, dtype=np.float64))
-    corridors = []
-    max_target = float(np.max(targets_mps))
-    for l_idx, path in enumerate(paths):
-        rows = np.flatnonzero(lateral == l_idx)
-        progress0 = float(project(path, initial_state[None, :2])[0])
-        u.idm[rows, 0, 0] = progress0
-        u.idm[rows, 0, 1] = initial_state[3]
-        u.poses[rows, 0] = interpolate_poses(path, np.array([progress0]), config.path_min_distance_m)[0]
-        corridors.append(driving_corridor(path, progress0, max_target, vehicle, config))
-    table = corridor_table(tuple(paths), tuple(corridors), observation, config.strtree_node_capacity)
-    ctx = _Context(tuple(paths), tuple(corridors), table, stack_paths(tuple(paths)), observation, vehicle, config)
-    _unroll(ctx, u, _rows(ctx, u, 0, num_p), 1, config.proposal_num_poses)
-    return u, ctx
+    batch = proposal_batch((scene_proposals(paths, initial_state, targets_mps, observation, vehicle, config),),
+                           vehicle, config)
+    unroll_proposals(batch)
+    return batch.unrolled(0), batch
 
 
-def extend_chosen(u: Unrolled, ctx: _Context, chosen: int) -> None:
-    """``PDMGenerator.generate_trajectory``: unroll proposal ``chosen`` alone to the trajectory horizon (in place)."""
-    config = ctx.config
-    _unroll(ctx, u, _rows(ctx, u, chosen, chosen + 1), config.proposal_num_poses + 1, config.trajectory_num_poses)
+def extend_chosen(u: Unrolled, batch: ProposalBatch, chosen: int) -> None:
+    """``PDMGenerator.generate_trajectory`` of a one-scene batch: proposal ``chosen`` alone to the trajectory
+    horizon, written into ``u`` (and the batch)."""
+    extend_chosen_rows(batch, np.array([chosen]))
+    u.poses[chosen], u.idm[chosen], u.lead[chosen] = batch.poses[chosen], batch.idm[chosen], batch.lead[chosen]

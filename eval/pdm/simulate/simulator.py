@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from eval.pdm.inputs import FloatArray, StateIndex, VehicleParameters
+from eval.pdm.inputs import STATE_SIZE, FloatArray, StateIndex, VehicleParameters
 from eval.pdm.simulate.bicycle import propagate_columns
 from eval.pdm.simulate.config import SimulatorConfig
 from eval.pdm.simulate.interpolate import trajectory_to_states
@@ -33,7 +33,8 @@ def simulate_states(
     config: SimulatorConfig | None = None,
     token: str | None = None,
 ) -> FloatArray:
-    """Track ``proposal_states: [P, >= T + 1, 11]`` (only x, y, heading are used) from ``initial_state: [11]``.
+    """Track ``proposal_states: [P, >= T + 1, 11]`` (only x, y, heading are used) from ``initial_state: [11]``
+    (shared) or ``[P, 11]`` (one per proposal: proposals of many scenes in one call, each row as if alone).
 
     Returns simulated states [P, T + 1, 11] float64, StateIndex order, ``T = config.num_poses``; row 0 is the
     initial state. ``vehicle`` defaults to ``VehicleParameters()`` (Pacifica), ``config`` to ``SimulatorConfig()``.
@@ -42,9 +43,9 @@ def simulate_states(
     vehicle = VehicleParameters() if vehicle is None else vehicle
     config = SimulatorConfig() if config is None else config
     config.validate()
-    initial = check_initial_state(initial_state, token)
     num_states = config.num_poses + 1
     references = check_proposal_states(proposal_states, num_states, token)[:, :num_states]
+    initial = check_initial_state(initial_state, token, references.shape[0])
     wheel_base_m = check_vehicle(vehicle, token).wheel_base_m
 
     poses = np.ascontiguousarray(references[:, :, : StateIndex.HEADING + 1])
@@ -62,8 +63,8 @@ def simulate_states(
     coefficients = lateral_coefficients(config.tracking_horizon_steps, dt, wheel_base_m)
 
     # Field-major buffer [T + 1, 11, P]: every per-step field is a contiguous row.
-    columns = np.zeros((num_states, initial.shape[0], references.shape[0]), dtype=np.float64)
-    columns[0] = initial[:, None]
+    columns = np.zeros((num_states, STATE_SIZE, references.shape[0]), dtype=np.float64)
+    columns[0] = initial.T if initial.ndim == 2 else initial[:, None]
     for step in range(config.num_poses):
         current = columns[step]
         velocity = current[_VX]

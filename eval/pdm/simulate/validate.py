@@ -23,12 +23,14 @@ def _finite_float_array(value: Any, field_name: str, token: str | None) -> np.nd
     return array
 
 
-def check_initial_state(initial_state: Any, token: str | None) -> np.ndarray:
-    """``initial_state`` -> [11] float64, StateIndex order; finite."""
+def check_initial_state(initial_state: Any, token: str | None, num_proposals: int | None = None) -> np.ndarray:
+    """``initial_state`` -> [11] float64, StateIndex order; finite. With ``num_proposals`` also ``[P, 11]``
+    (one initial state per proposal) is accepted."""
     array = _finite_float_array(initial_state, "initial_state", token)
-    if array.shape != (STATE_SIZE,):
-        raise InputError("initial_state", f"expected shape ({STATE_SIZE},), got {array.shape}", token)
-    return array
+    if array.shape == (STATE_SIZE,) or (num_proposals is not None and array.shape == (num_proposals, STATE_SIZE)):
+        return array
+    expected = f"({STATE_SIZE},)" + ("" if num_proposals is None else f" or ({num_proposals}, {STATE_SIZE})")
+    raise InputError("initial_state", f"expected shape {expected}, got {array.shape}", token)
 
 
 def check_initial_time(initial_time_us: Any, token: str | None) -> int:
