@@ -2,9 +2,11 @@
 NavSim's own median (0.28 s per scene, measured on a 2-core x86-64 VM: PDM_CLOSED golden README, "NavSim timing").
 
 Usage: python benchmarks/bench_pdm_closed.py [--file navsim_pdm_closed_dev.jsonl.gz] [--repeats 3] [--limit N]
-                                             [--baseline-tree DIR --rounds 3]
+                                             [--batch-size 64] [--baseline-tree DIR --rounds 3]
 Each scene is planned ``repeats`` times (after one warm-up) and its minimum taken, like NavSim's median of 3 runs
-per scene timed PDM-Closed alone (planner inputs, initialize, compute_planner_trajectory). The scorer time is
+per scene timed PDM-Closed alone (planner inputs, initialize, compute_planner_trajectory): the latency of one
+scene. Then every scene is planned with ``plan_many`` (``--batch-size`` scenes per batch, as metric caching over a
+split would call it), best of ``repeats`` passes, total time / scenes: the throughput per scene on one core. The scorer time is
 ``eval.pdm.closed.scoring.score_proposals`` (prepare_scene + score_states on the 15 simulated proposals) and the
 simulator time ``eval.pdm.simulate.simulate_states`` on the 15 IDM proposals, both in the same run. Wall and CPU
 (process) time are both reported; on a shared machine trust CPU time and ratios. Target: >= 20x faster than NavSim.
@@ -30,7 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.pdm.closed import DEFAULT_CLOSED_CONFIG, plan
+from eval.pdm.closed import DEFAULT_CLOSED_CONFIG, plan, plan_many
+from eval.pdm.closed.planner import DEFAULT_BATCH_SIZE
 from eval.pdm.closed.drivable import drivable_map, drivable_subset
 from eval.pdm.closed.golden import iter_records, record_to_inputs
 from eval.pdm.closed.lane_map import build_lane_map
@@ -46,6 +49,7 @@ TARGET_SPEEDUP = 20.0
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_FILE = REPO_ROOT.parent / "shared" / "golden" / "navsim_pdm_closed_dev.jsonl.gz"
 MEDIAN_LINE = re.compile(r"^PDM-Closed \(ours\)\s+median\s+([0-9.]+) ms/scene wall, ([0-9.]+) ms/scene CPU", re.M)
+BATCH_LINE = re.compile(r"^PDM-Closed plan_many\s+([0-9.]+) ms/scene wall, ([0-9.]+) ms/scene CPU", re.M)
 
 
 def _best_of(fn, repeats: int) -> tuple[float, float]:
@@ -70,7 +74,8 @@ def _simulator_call(inputs, closed):
 
 def _compare(args: argparse.Namespace) -> None:
     """This tree and ``--baseline-tree`` in alternating child processes, ``--rounds`` times each."""
-    forwarded = ["--file", str(args.file), "--repeats", str(args.repeats), "--limit", str(args.limit)]
+    forwarded = ["--file", str(args.file), "--repeats", str(args.repeats), "--limit", str(args.limit),
+                 "--batch-size", str(args.batch_size)]
     trees = {"baseline": args.baseline_tree.resolve(), "this tree": REPO_ROOT}
     for round_idx in range(args.rounds):
         cpu = {}
@@ -82,9 +87,17 @@ def _compare(args: argparse.Namespace) -> None:
             if match is None:
                 raise RuntimeError(f"no median line in the output of {tree}:\n{run.stdout}{run.stderr}")
             cpu[name] = float(match.group(2))
+            batch = BATCH_LINE.search(run.stdout)  # absent in trees without plan_many
+            if batch is not None:
+                cpu[f"{name} batch"] = float(batch.group(2))
+            throughput = f", plan_many {cpu[f'{name} batch']:6.1f} ms CPU" if batch is not None else ""
             print(f"round {round_idx + 1}  {name:9s} median {float(match.group(1)):6.1f} ms wall, "
-                  f"{cpu[name]:6.1f} ms CPU per scene")
-        print(f"round {round_idx + 1}  this tree / baseline (CPU): {cpu['this tree'] / cpu['baseline']:.2f}")
+                  f"{cpu[name]:6.1f} ms CPU per scene{throughput}")
+        print(f"round {round_idx + 1}  this tree / baseline (CPU, one scene per call): "
+              f"{cpu['this tree'] / cpu['baseline']:.2f}")
+        if "this tree batch" in cpu:
+            print(f"round {round_idx + 1}  this tree plan_many / baseline one scene per call (CPU): "
+                  f"{cpu['this tree batch'] / cpu['baseline']:.2f}")
 
 
 def _scorer_call(inputs, closed):
@@ -107,6 +120,8 @@ def main() -> None:
     parser.add_argument("--file", type=Path, default=DEFAULT_FILE)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--limit", type=int, default=0, help="Only the first N scenes (0 = all).")
+    parser.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE,
+                        help="Scenes per plan_many batch in the throughput measurement.")
     parser.add_argument("--baseline-tree", type=Path, default=None,
                         help="Folder holding another version's eval/ package: time both, alternating.")
     parser.add_argument("--rounds", type=int, default=3, help="Alternating rounds with --baseline-tree.")
@@ -126,10 +141,12 @@ def main() -> None:
         planner.append(_best_of(lambda inputs=inputs: plan(inputs), args.repeats))
         scorer.append(_best_of(_scorer_call(inputs, closed), args.repeats))
         simulator.append(_best_of(_simulator_call(inputs, closed), args.repeats))
+    scenes = [record_to_inputs(record) for record in records]
+    batch_wall, batch_cpu = _best_of(lambda: list(plan_many(scenes, batch_size=args.batch_size)), args.repeats)
+    batch_wall, batch_cpu = batch_wall / len(scenes), batch_cpu / len(scenes)
     planner_s, scorer_s, simulator_s = (np.asarray(x) for x in (planner, scorer, simulator))
     med_plan, med_cpu = float(np.median(planner_s[:, 0])), float(np.median(planner_s[:, 1]))
     med_score, med_sim = float(np.median(scorer_s[:, 1])), float(np.median(simulator_s[:, 1]))
-    speedup = NAVSIM_MEDIAN_S / med_cpu
     print(f"scenes: {len(records)} ({args.file.name}), one core, best of {args.repeats} per scene")
     print(f"PDM-Closed (ours)   median {med_plan * 1e3:8.1f} ms/scene wall, {med_cpu * 1e3:.1f} ms/scene CPU  "
           f"(CPU range {planner_s[:, 1].min() * 1e3:.1f} - {planner_s[:, 1].max() * 1e3:.1f} ms)")
@@ -137,10 +154,16 @@ def main() -> None:
     print(f"  of which simulator median {med_sim * 1e3:7.1f} ms/scene CPU  ({med_sim / med_cpu:.0%} of the planner)")
     rest = np.median(planner_s[:, 1] - scorer_s[:, 1] - simulator_s[:, 1])
     print(f"  the rest (map, observation, IDM) median {rest * 1e3:.1f} ms/scene CPU")
+    print(f"PDM-Closed plan_many {batch_wall * 1e3:7.1f} ms/scene wall, {batch_cpu * 1e3:.1f} ms/scene CPU  "
+          f"(a mean: batches of {args.batch_size}, all {len(scenes)} scenes per pass, best of {args.repeats} passes; "
+          f"one scene per call: mean {planner_s[:, 1].mean() * 1e3:.1f} ms CPU)")
     print(f"NavSim PDM-Closed   median {NAVSIM_MEDIAN_S * 1e3:8.1f} ms/scene  (golden README)")
-    verdict = "meets" if speedup >= TARGET_SPEEDUP else "misses"
-    print(f"speed-up vs NavSim (CPU): {speedup:.1f}x ({verdict} the {TARGET_SPEEDUP:.0f}x target, "
-          f"{NAVSIM_MEDIAN_S / TARGET_SPEEDUP * 1e3:.0f} ms/scene)")
+    target_ms = NAVSIM_MEDIAN_S / TARGET_SPEEDUP * 1e3
+    for label, seconds in (("one scene per call", med_cpu), ("plan_many", batch_cpu)):
+        ratio = NAVSIM_MEDIAN_S / seconds
+        verdict = "meets" if ratio >= TARGET_SPEEDUP else "misses"
+        print(f"speed-up vs NavSim (CPU, {label}): {ratio:.1f}x ({verdict} the {TARGET_SPEEDUP:.0f}x target, "
+              f"{target_ms:.0f} ms/scene)")
 
 
 if __name__ == "__main__":

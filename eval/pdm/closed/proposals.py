@@ -163,7 +163,9 @@ class ProposalBatch:
     (global path index), ``row_targets_mps: [R]``; ``stack`` every path padded to one vertex count; ``maps`` one
     ``_MapTable`` per occupancy map; the scenes' observation columns concatenated at ``col_offset: [S]`` into
     ``headings``, ``is_agent_class``, ``speed_mps``, with ``num_objects: [S]`` (columns from it on are red lights).
-    ``poses, idm, lead: [R, T, ...]`` are the ``Unrolled`` arrays of every row, filled in place."""
+    ``slope: [G, V, 3]`` the interpolation slope of the segment starting at each path vertex (``interp1d``'s
+    ``(y_hi - y_lo) / (x_hi - x_lo)``, computed once instead of per step); ``poses, idm, lead: [R, T, ...]`` are
+    the ``Unrolled`` arrays of every row, filled in place."""
 
     scenes: tuple[SceneProposals, ...]
     vehicle: VehicleParameters
@@ -181,6 +183,7 @@ class ProposalBatch:
     headings: FloatArray
     is_agent_class: BoolArray
     speed_mps: FloatArray
+    slope: FloatArray
     poses: FloatArray
     idm: FloatArray
     lead: FloatArray
@@ -192,6 +195,16 @@ class ProposalBatch:
         return Unrolled(self.poses[rows].copy(), self.idm[rows].copy(), self.lead[rows].copy(),
                         self.row_path[rows] - self.path_offset[s], self.row_longitudinal[rows].copy(),
                         scene.targets_mps)
+
+
+def _segment_slopes(stack: PathStack) -> FloatArray:
+    """``[G, V, 3]``: per path vertex the slope of the unwrapped pose over the segment it starts (0 at the last)."""
+    progress, unwrapped = stack.progress_m, stack.unwrapped
+    slope = np.zeros_like(unwrapped)
+    if progress.shape[1] > 1:
+        with np.errstate(invalid="ignore", divide="ignore"):  # padding (inf - inf) and repeated vertices
+            slope[:, :-1] = (unwrapped[:, 1:] - unwrapped[:, :-1]) / (progress[:, 1:] - progress[:, :-1])[..., None]
+    return slope
 
 
 def _map_tables(scenes: tuple[SceneProposals, ...], path_offset: IntArray) -> tuple[_MapTable, ...]:
@@ -231,6 +244,7 @@ def proposal_batch(scenes: tuple[SceneProposals, ...], vehicle: VehicleParameter
         row_targets.append(scene.targets_mps[longitudinal])
         row_scene.append(np.full(lateral.shape[0], s, dtype=np.int64))
     observations = [s.observation for s in scenes]
+    stack = stack_paths(tuple(p for s in scenes for p in s.paths))
     num_cols = np.array([o.headings.shape[0] for o in observations], dtype=np.int64)
     num_r, num_t = int(row_offset[-1]), config.trajectory_num_poses + 1
     batch = ProposalBatch(
@@ -243,13 +257,14 @@ def proposal_batch(scenes: tuple[SceneProposals, ...], vehicle: VehicleParameter
         row_path=np.concatenate(row_path),
         row_longitudinal=np.concatenate(row_longitudinal),
         row_targets_mps=np.concatenate(row_targets),
-        stack=stack_paths(tuple(p for s in scenes for p in s.paths)),
+        stack=stack,
         maps=_map_tables(tuple(scenes), path_offset),
         col_offset=np.concatenate([[0], np.cumsum(num_cols)[:-1]]).astype(np.int64),
         num_objects=np.array([o.agent_rows.shape[0] for o in observations], dtype=np.int64),
         headings=np.concatenate([o.headings for o in observations]),
         is_agent_class=np.concatenate([o.is_agent_class for o in observations]),
         speed_mps=np.concatenate([o.speed_mps for o in observations]),
+        slope=_segment_slopes(stack),
         poses=np.zeros((num_r, num_t, 3)),
         idm=np.zeros((num_r, num_t, 2)),
         lead=np.zeros((num_r, num_t, 3)),
@@ -267,8 +282,7 @@ class _Rows:
     ``scene: [R]``, ``lateral: [R]`` global path index, ``targets_mps: [R]``, the rows' padded path arrays
     ``progress_m: [R, V]`` / ``unwrapped: [R, V, 3]`` / ``last: [R]`` (vertex count - 1) / ``length_m: [R]``,
     ``flat_offset: [R]`` (row start in the flattened ``[R * V]`` path arrays), ``slope_flat: [R * V, 3]`` the
-    interpolation slope of the segment starting at each vertex (``interp1d``'s ``(y_hi - y_lo) / (x_hi - x_lo)``,
-    computed once instead of per step), and ``arange: [R]``."""
+    rows' segment slopes (``ProposalBatch.slope``), and ``arange: [R]``."""
 
     rows: IntArray
     scene: IntArray
@@ -292,13 +306,9 @@ def _rows(b: ProposalBatch, rows: IntArray) -> _Rows:
     progress = b.stack.progress_m[lateral]
     unwrapped = b.stack.unwrapped[lateral]
     num_r, num_v = progress.shape
-    slope = np.zeros_like(unwrapped)
-    if num_v > 1:
-        with np.errstate(invalid="ignore", divide="ignore"):  # padding (inf - inf) and repeated vertices
-            slope[:, :-1] = (unwrapped[:, 1:] - unwrapped[:, :-1]) / (progress[:, 1:] - progress[:, :-1])[..., None]
     return _Rows(rows, b.row_scene[rows], lateral, lateral.tolist(), b.row_targets_mps[rows], progress, unwrapped,
                  b.stack.count[lateral] - 1, b.stack.length_m[lateral], np.arange(num_r), progress.reshape(-1),
-                 unwrapped.reshape(-1, 3), np.arange(num_r) * num_v, slope.reshape(-1, 3))
+                 unwrapped.reshape(-1, 3), np.arange(num_r) * num_v, b.slope[lateral].reshape(-1, 3))
 
 
 def _navsim_first(scene: SceneProposals, lateral: int, m: int, tied_cols: IntArray, node_capacity: int) -> int:
@@ -336,10 +346,10 @@ def _update_leaders(b: ProposalBatch, r: _Rows, time_idx: int) -> None:
     table = b.maps[m]
     current = b.idm[rows, time_idx - 1, 0]
     num = r.arange.shape[0]
-    has_ahead_list = [False] * num
-    reached = current.tolist()
-    velocity_list = [0.0] * num
-    object_list = [False] * num
+    has_ahead = np.zeros(num, dtype=bool)
+    is_object = has_ahead
+    reached = current
+    velocity = np.zeros(num)
     if table.progress.shape[1]:
         # Objects in the row's corridor whose centroid projects ahead of it; the nearest by polygon distance.
         ahead = table.progress[r.lateral] > current[:, None]  # -inf (other corridor, padding) -> False
@@ -365,29 +375,33 @@ def _update_leaders(b: ProposalBatch, r: _Rows, time_idx: int) -> None:
             if is_object.any():
                 col = np.where(is_object, nearest_col + b.col_offset[r.scene], 0)
                 rel = normalize_angle(b.headings[col] - poses[:, 2])
-                velocity_list = np.where(b.is_agent_class[col], np.cos(rel) * b.speed_mps[col], 0.0).tolist()
-            has_ahead_list = has_ahead.tolist()
-            object_list = is_object.tolist()
-            reached = (current + nearest_dist).tolist()  # inf where nothing is ahead (not read)
-    # One buffer per path and step, written proposal by proposal (fields not written carry over).
-    half_length = b.vehicle.length_m / 2
-    lengths = b.stack.length_m.tolist()
-    buffers = []
-    previous_lateral = -1
-    progress_b = velocity_b = rear_b = 0.0
-    for lat, ahead_k, object_k, reached_k, velocity_k in zip(r.lateral_list, has_ahead_list, object_list, reached,
-                                                             velocity_list):
-        if lat != previous_lateral:
-            progress_b = velocity_b = rear_b = 0.0
-            previous_lateral = lat
-        if ahead_k:
-            progress_b = reached_k
-            if object_k:
-                velocity_b = velocity_k
-        else:
-            progress_b, rear_b = lengths[lat], half_length
-        buffers.append((progress_b, velocity_b, rear_b))
-    b.lead[rows, time_idx] = buffers
+                velocity = np.where(b.is_agent_class[col], np.cos(rel) * b.speed_mps[col], 0.0)
+            reached = current + nearest_dist  # inf where nothing is ahead (not read)
+    b.lead[rows, time_idx] = _shared_buffers(r, has_ahead, is_object, reached, velocity,
+                                             b.stack.length_m, b.vehicle.length_m / 2)
+
+
+def _shared_buffers(r: _Rows, has_ahead: BoolArray, is_object: BoolArray, reached_m: FloatArray,
+                    velocity_mps: FloatArray, path_length_m: FloatArray, half_length_m: float) -> FloatArray:
+    """NavSim's one leader buffer per path and step, written row by row in proposal order -> [R, 3] leader arrays.
+
+    A path's buffer starts at 0. A row with an object ahead writes the progress it reaches and, for an object (not
+    a red light), the object's speed along the ego heading; a row with nothing ahead writes the path length and
+    half the ego length as rear length. Fields a row does not write keep the previous row's values. In arrays:
+    each field holds the value of the last row of the same path (up to this one) that wrote it, else 0.
+    """
+    order = r.arange
+    lateral = r.lateral
+    first = np.ones(order.shape[0], dtype=bool)
+    first[1:] = lateral[1:] != lateral[:-1]
+    group_start = np.maximum.accumulate(np.where(first, order, 0))
+    last_object = np.maximum.accumulate(np.where(has_ahead & is_object, order, -1))
+    last_free = np.maximum.accumulate(np.where(~has_ahead, order, -1))
+    out = np.empty((order.shape[0], 3))
+    out[:, LEAD_PROGRESS] = np.where(has_ahead, reached_m, path_length_m[lateral])
+    out[:, LEAD_VELOCITY] = np.where(last_object >= group_start, velocity_mps[np.maximum(last_object, 0)], 0.0)
+    out[:, LEAD_LENGTH_REAR] = np.where(last_free >= group_start, half_length_m, 0.0)
+    return out
 
 
 def _interpolate_rows(r: _Rows, distances_m: FloatArray, min_distance_m: float) -> FloatArray:
