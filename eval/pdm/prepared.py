@@ -227,14 +227,23 @@ def build_obstacles(inputs: SceneInputs, config: ScorerConfig) -> Obstacles:
         types, AGENT_TYPES
     )  # nuPlan ``Agent`` instances; static objects count as stopped
     is_stopped = ~is_moving_class | (first_speed <= config.collision_stopped_speed_mps)
+    kept_corners = corners[keep]
     polys = np.full((keep.size, num_frames), None, dtype=object)
-    if valid.any():
-        polys[valid] = polygons_from_corners(corners[keep][valid])
-    bounds = np.full((keep.size, num_frames, 4), np.nan)
-    bounds[valid] = bounds_of_points(corners[keep][valid])
     centroids = np.full((keep.size, num_frames, 2), np.nan)
     if valid.any():
-        centroids[valid] = shapely.get_coordinates(shapely.centroid(polys[valid]))
+        # A box equal to the one a frame before (a forecast held for two frames) shares that frame's polygon.
+        repeat = np.zeros_like(valid)
+        repeat[:, 1:] = valid[:, 1:] & valid[:, :-1] & (kept_corners[:, 1:] == kept_corners[:, :-1]).all(axis=(-2, -1))
+        new = valid & ~repeat
+        polys[new] = polygons_from_corners(kept_corners[new])
+        centroids[new] = shapely.get_coordinates(shapely.centroid(polys[new]))
+        if repeat.any():
+            source = np.maximum.accumulate(np.where(new, np.arange(num_frames), 0), axis=1)
+            rows, cols = np.nonzero(repeat)
+            polys[rows, cols] = polys[rows, source[rows, cols]]
+            centroids[rows, cols] = centroids[rows, source[rows, cols]]
+    bounds = np.full((keep.size, num_frames, 4), np.nan)
+    bounds[valid] = bounds_of_points(kept_corners[valid])
     # 3. Red lights: RED connectors among the route's red-light lanes, the connector polygon, ``red_light_<id>``.
     tl = inputs.traffic_lights
     route_ids = set(inputs.route.red_light_lanes.tolist())  # NavSim: the uncorrected route's lanes
