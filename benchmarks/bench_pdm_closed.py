@@ -32,8 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.pdm.closed import DEFAULT_CLOSED_CONFIG, plan, plan_many
-from eval.pdm.closed.planner import DEFAULT_BATCH_SIZE
+from eval.pdm.closed import DEFAULT_CLOSED_CONFIG, plan
 from eval.pdm.closed.drivable import drivable_map, drivable_subset
 from eval.pdm.closed.golden import iter_records, record_to_inputs
 from eval.pdm.closed.lane_map import build_lane_map
@@ -43,6 +42,12 @@ from eval.pdm.closed.scoring import score_proposals
 from eval.pdm.geometry import ego_coords
 from eval.pdm.inputs import STATE_SIZE
 from eval.pdm.simulate import SimulatorConfig, simulate_states
+
+try:  # a --baseline-tree from before plan_many is timed one scene per call only
+    from eval.pdm.closed import plan_many
+    from eval.pdm.closed.planner import DEFAULT_BATCH_SIZE
+except ImportError:
+    plan_many, DEFAULT_BATCH_SIZE = None, 64
 
 NAVSIM_MEDIAN_S = 0.28
 TARGET_SPEEDUP = 20.0
@@ -142,8 +147,9 @@ def main() -> None:
         scorer.append(_best_of(_scorer_call(inputs, closed), args.repeats))
         simulator.append(_best_of(_simulator_call(inputs, closed), args.repeats))
     scenes = [record_to_inputs(record) for record in records]
-    batch_wall, batch_cpu = _best_of(lambda: list(plan_many(scenes, batch_size=args.batch_size)), args.repeats)
-    batch_wall, batch_cpu = batch_wall / len(scenes), batch_cpu / len(scenes)
+    if plan_many is not None:
+        batch_wall, batch_cpu = _best_of(lambda: list(plan_many(scenes, batch_size=args.batch_size)), args.repeats)
+        batch_wall, batch_cpu = batch_wall / len(scenes), batch_cpu / len(scenes)
     planner_s, scorer_s, simulator_s = (np.asarray(x) for x in (planner, scorer, simulator))
     med_plan, med_cpu = float(np.median(planner_s[:, 0])), float(np.median(planner_s[:, 1]))
     med_score, med_sim = float(np.median(scorer_s[:, 1])), float(np.median(simulator_s[:, 1]))
@@ -154,12 +160,15 @@ def main() -> None:
     print(f"  of which simulator median {med_sim * 1e3:7.1f} ms/scene CPU  ({med_sim / med_cpu:.0%} of the planner)")
     rest = np.median(planner_s[:, 1] - scorer_s[:, 1] - simulator_s[:, 1])
     print(f"  the rest (map, observation, IDM) median {rest * 1e3:.1f} ms/scene CPU")
-    print(f"PDM-Closed plan_many {batch_wall * 1e3:7.1f} ms/scene wall, {batch_cpu * 1e3:.1f} ms/scene CPU  "
-          f"(a mean: batches of {args.batch_size}, all {len(scenes)} scenes per pass, best of {args.repeats} passes; "
-          f"one scene per call: mean {planner_s[:, 1].mean() * 1e3:.1f} ms CPU)")
+    timings = [("one scene per call", med_cpu)]
+    if plan_many is not None:
+        print(f"PDM-Closed plan_many {batch_wall * 1e3:7.1f} ms/scene wall, {batch_cpu * 1e3:.1f} ms/scene CPU  "
+              f"(a mean: batches of {args.batch_size}, all {len(scenes)} scenes per pass, best of {args.repeats} "
+              f"passes; one scene per call: mean {planner_s[:, 1].mean() * 1e3:.1f} ms CPU)")
+        timings.append(("plan_many", batch_cpu))
     print(f"NavSim PDM-Closed   median {NAVSIM_MEDIAN_S * 1e3:8.1f} ms/scene  (golden README)")
     target_ms = NAVSIM_MEDIAN_S / TARGET_SPEEDUP * 1e3
-    for label, seconds in (("one scene per call", med_cpu), ("plan_many", batch_cpu)):
+    for label, seconds in timings:
         ratio = NAVSIM_MEDIAN_S / seconds
         verdict = "meets" if ratio >= TARGET_SPEEDUP else "misses"
         print(f"speed-up vs NavSim (CPU, {label}): {ratio:.1f}x ({verdict} the {TARGET_SPEEDUP:.0f}x target, "
