@@ -2,7 +2,8 @@
 
 Usage: python benchmarks/bench_synth.py [--n 5000] [--shard-size 500]
 Prints scenes/s per stage, the total (generation + writing) against the 50 scenes/s target, scene preparation
-(PDM-Closed, what ``scenes synth`` runs by default) as its own stage, and RSS after 1k and after n scenes.
+(PDM-Closed, what ``scenes synth`` runs by default: ``prepare_all``, batches of 64 scenes) as its own stage, and
+RSS after 1k and after n scenes.
 """
 
 from __future__ import annotations
@@ -12,9 +13,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from dreamerad_data.prepare import prepare_reference
+from dreamerad_data.prepare import prepare_all
 from dreamerad_data.scene_shards import scene_writer
 from dreamerad_data.synthetic import SynthConfig, generate_scene
+from eval.pdm.closed.planner import DEFAULT_BATCH_SIZE
 
 #: Throughput the foundation issue asks for [scenes/s, one core, incl. Parquet writing].
 TARGET_SCENES_PER_S = 50.0
@@ -46,20 +48,24 @@ def main() -> None:
     rss_at: dict[int, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
         with scene_writer(Path(tmp) / "scenes", {"bench": True}, args.shard_size) as writer:
-            for i in range(args.n):
+            for start in range(0, args.n, DEFAULT_BATCH_SIZE):  # the batches ``scenes synth`` prepares
+                stop = min(start + DEFAULT_BATCH_SIZE, args.n)
                 t0 = time.perf_counter()
-                scene = generate_scene(args.seed, i, "train", config)
-                scene.validate()
+                scenes = [generate_scene(args.seed, i, "train", config) for i in range(start, stop)]
+                for scene in scenes:
+                    scene.validate()
                 t1 = time.perf_counter()
                 if args.prepare:
-                    scene = prepare_reference(scene)
+                    scenes = list(prepare_all(scenes))
                 t2 = time.perf_counter()
-                writer.write(scene)
+                for scene in scenes:
+                    writer.write(scene)
                 write_s += time.perf_counter() - t2
                 prepare_s += t2 - t1
                 gen_s += t1 - t0
-                if i + 1 in (1000, args.n):
-                    rss_at[i + 1] = rss_mib()
+                for mark in (1000, args.n):
+                    if start < mark <= stop:
+                        rss_at[mark] = rss_mib()
             t3 = time.perf_counter()
         write_s += time.perf_counter() - t3
     total = gen_s + write_s
