@@ -170,21 +170,13 @@ def _setup(inputs: SceneInputs, config: ClosedConfig) -> _Setup:
 
 def _simulate(setups: list[_Setup], batch: ProposalBatch, config: ClosedConfig,
               simulator_config: SimulatorConfig) -> FloatArray:
-    """Step 6 for every scene of ``batch`` in one simulator call -> [R, 41, 11]; on bad input the scenes are
-    simulated one by one so that the error names the scene."""
+    """Step 6 for every scene of ``batch`` in one simulator call -> [R, 41, 11]. The initial states were checked
+    per scene in ``_setup``; the IDM poses are finite by construction (clipped to the path, NaN -> 0)."""
     num_states = config.proposal_num_poses + 1
     proposal_states = np.zeros(batch.poses.shape[:1] + (num_states, STATE_SIZE))
     proposal_states[..., :3] = batch.poses[:, :num_states]
     initial = np.stack([s.inputs.initial_state for s in setups]).astype(np.float64)[batch.row_scene]
-    try:
-        return simulate_states(initial, proposal_states, batch.vehicle, simulator_config)
-    except InputError:
-        rows = batch.row_offset
-        return np.concatenate([
-            simulate_states(s.inputs.initial_state, proposal_states[rows[k] : rows[k + 1]], batch.vehicle,
-                            simulator_config, s.inputs.token)
-            for k, s in enumerate(setups)
-        ])
+    return simulate_states(initial, proposal_states, batch.vehicle, simulator_config)
 
 
 def _plan_batch(setups: list[_Setup], config: ClosedConfig, simulator_config: SimulatorConfig) -> list[ClosedPlan]:
@@ -193,16 +185,12 @@ def _plan_batch(setups: list[_Setup], config: ClosedConfig, simulator_config: Si
     batch = proposal_batch(tuple(s.proposals for s in setups), setups[0].inputs.vehicle, config)
     unroll_proposals(batch)
     simulated = _simulate(setups, batch, config, simulator_config)
-    scores, chosen = [], []
-    for k, s in enumerate(setups):
-        rows = slice(int(batch.row_offset[k]), int(batch.row_offset[k + 1]))
-        result = score_proposals(s.inputs, simulated[rows], s.observation, s.centerline, s.route, s.lane_map,
-                                 s.drivable, config)
-        scores.append(result)
-        chosen.append(select_proposal(result.pdm_score[:, -1]))
+    per_scene = [simulated[batch.row_offset[k] : batch.row_offset[k + 1]].copy() for k in range(len(setups))]
+    scores = [score_proposals(s.inputs, states, s.observation, s.centerline, s.route, s.lane_map, s.drivable, config)
+              for s, states in zip(setups, per_scene)]
+    chosen = [select_proposal(result.pdm_score[:, -1]) for result in scores]
     extend_chosen_rows(batch, np.array(chosen, dtype=np.int64))
-    return [_closed_plan(s, batch.unrolled(k), simulated[batch.row_offset[k] : batch.row_offset[k + 1]], scores[k],
-                         chosen[k], config)
+    return [_closed_plan(s, batch.unrolled(k), per_scene[k], scores[k], chosen[k], config)
             for k, s in enumerate(setups)]
 
 
@@ -268,11 +256,10 @@ def _plan_chunk(chunk: list[_Setup], config: ClosedConfig, simulator_config: Sim
     groups: dict[VehicleParameters, list[int]] = {}
     for k, s in enumerate(chunk):
         groups.setdefault(s.inputs.vehicle, []).append(k)
-    plans: list[ClosedPlan | None] = [None] * len(chunk)
+    plans: dict[int, ClosedPlan] = {}
     for members in groups.values():
-        for k, closed in zip(members, _plan_batch([chunk[k] for k in members], config, simulator_config)):
-            plans[k] = closed
-    return plans
+        plans.update(zip(members, _plan_batch([chunk[k] for k in members], config, simulator_config)))
+    return [plans[k] for k in range(len(chunk))]
 
 
 def plan(

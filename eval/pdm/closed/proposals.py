@@ -269,10 +269,9 @@ def proposal_batch(scenes: tuple[SceneProposals, ...], vehicle: VehicleParameter
         idm=np.zeros((num_r, num_t, 2)),
         lead=np.zeros((num_r, num_t, 3)),
     )
-    local = batch.row_path - path_offset[batch.row_scene]
     batch.idm[:, 0, 0] = np.concatenate([s.progress0_m for s in scenes])[batch.row_path]
     batch.idm[:, 0, 1] = np.array([s.speed0_mps for s in scenes])[batch.row_scene]
-    batch.poses[:, 0] = np.concatenate([s.poses0 for s in scenes])[path_offset[batch.row_scene] + local]
+    batch.poses[:, 0] = np.concatenate([s.poses0 for s in scenes])[batch.row_path]
     return batch
 
 
