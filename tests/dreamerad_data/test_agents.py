@@ -96,3 +96,23 @@ def test_agents_run_command(scene_dir, tmp_path):
     assert done.exit_code == 0, done.output
     assert "3 first-stage" in done.output
     assert len(load_submission(out).first_stage) == 3
+
+
+@pytest.mark.skipif(not GOLDEN.exists(), reason="PDM-Closed golden file not present")
+def test_pdm_closed_submission_plans_in_batches_and_reuses_stored_references():
+    from dreamerad_data.agents import build_submission
+    from dreamerad_data.prepare import prepare_reference
+    from dreamerad_data.scene import Provenance, Scene, SceneIdentity
+
+    with gzip.open(GOLDEN, "rt", encoding="utf-8") as handle:
+        records = [json.loads(line) for _, line in zip(range(5), handle)]
+    scenes = []
+    for record in records:
+        inputs = record_to_inputs(record)
+        identity = SceneIdentity(inputs.token, "golden", inputs.time_us, "dev", "golden")
+        scenes.append(Scene(identity, inputs, Provenance("golden", "navsim_pdm_closed_dev")))
+    scenes[1] = prepare_reference(scenes[1])  # a stored reference in the middle of the batch
+    submission = build_submission("pdm-closed", scenes)
+    assert list(submission.first_stage) == [scene.token for scene in scenes]
+    for scene in scenes:
+        np.testing.assert_array_equal(submission.first_stage[scene.token], pdm_closed_poses(scene.inputs))

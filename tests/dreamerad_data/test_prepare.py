@@ -13,7 +13,7 @@ from click.testing import CliRunner
 
 from dreamerad_data.commands.prepare import prepare
 from dreamerad_data.commands.scenes import synth
-from dreamerad_data.prepare import prepare_reference
+from dreamerad_data.prepare import prepare_all, prepare_reference
 from dreamerad_data.scene import Provenance, Scene, SceneIdentity
 from dreamerad_data.scene_shards import read_scenes
 from eval.pdm.closed import plan
@@ -71,3 +71,16 @@ def test_prepare_command_writes_pdm_closed_references(tmp_path):
     for scene in after:
         assert scene.inputs.reference_kind == "pdm_closed"
         np.testing.assert_array_equal(scene.inputs.reference.states, plan(before[scene.token].inputs).trajectory.states)
+
+
+@pytest.mark.skipif(not GOLDEN.exists(), reason="PDM-Closed golden file not present")
+def test_prepare_all_in_batches_equals_prepare_reference_scene_by_scene():
+    with gzip.open(GOLDEN, "rt", encoding="utf-8") as handle:
+        scenes = [_golden_scene(json.loads(line)) for _, line in zip(range(5), handle)]
+    batched = list(prepare_all(iter(scenes), batch_size=2))  # batches of 2, 2 and 1
+    assert [s.token for s in batched] == [s.token for s in scenes]
+    for scene, prepared in zip(scenes, batched):
+        alone = prepare_reference(scene).inputs
+        assert np.array_equal(prepared.inputs.reference.states, alone.reference.states)
+        assert prepared.inputs.route.lane_ids.tolist() == alone.route.lane_ids.tolist()
+        assert prepared.inputs.map.tokens.tolist() == alone.map.tokens.tolist()
