@@ -52,6 +52,8 @@ def train_autoencoder_command(
 @click.option("--shortcut-steps", type=int, default=150, show_default=True, help="Stage 2: shortcut-forcing steps.")
 @click.option("--k-max", type=int, default=None, help="K_max (largest step count); default: the preset's.")
 @click.option("--batch-size", type=int, default=16, show_default=True, help="Clips per step and process.")
+@click.option("--buffer-clips", type=int, default=0, show_default=True,
+              help="0: every clip in host memory; N: stream the shards through a shuffle buffer of N clips.")
 @click.option("--lr", "learning_rate", type=float, default=3e-4, show_default=True)
 @click.option("--bootstrap-fraction", type=float, default=1.0, show_default=True,
               help="Share of each stage-2 batch drawing d from the whole grid (paper 1.0; shortcut-models 0.125).")
@@ -63,13 +65,13 @@ def train_autoencoder_command(
 @click.option("--seed", type=int, default=0, show_default=True)
 def train_world_model_command(
     latents: Path, out: Path, preset: str, flow_steps: int, shortcut_steps: int, k_max: int | None, batch_size: int,
-    learning_rate: float, bootstrap_fraction: float, ema_decay: float | None, token_condition: bool, bf16: bool,
+    buffer_clips: int, learning_rate: float, bootstrap_fraction: float, ema_decay: float | None, token_condition: bool, bf16: bool,
     device: str, seed: int,
 ) -> None:
     """Train the shortcut-forcing world model on LATENTS (under torchrun: DDP, rank 0 saves)."""
     config = WorldModelTrainConfig(
-        flow_steps=flow_steps, shortcut_steps=shortcut_steps, batch_size=batch_size, learning_rate=learning_rate,
-        bootstrap_fraction=bootstrap_fraction, ema_decay=ema_decay, bf16=bf16, device=device, seed=seed,
+        flow_steps=flow_steps, shortcut_steps=shortcut_steps, batch_size=batch_size, buffer_clips=buffer_clips,
+        learning_rate=learning_rate, bootstrap_fraction=bootstrap_fraction, ema_decay=ema_decay, bf16=bf16, device=device, seed=seed,
     )
     model_config = dataclasses.replace(world_model.PRESETS[preset](), token_condition=token_condition)
     if k_max is not None:

@@ -1,6 +1,6 @@
 """Train the Shortcut Forcing World Model on latent shards, in the paper's two stages.
 
-Reads top to bottom: load every clip, draw (history window, next frame) pairs with teacher-forced history, build
+Reads top to bottom: hold the clips on the host (all of them, or a shuffle buffer streamed from the shards), draw (history window, next frame) pairs with teacher-forced history, build
 shortcut targets (``dreamerad_models.shortcut``): stage 1 plain flow matching (every sample d = d_min), stage 2
 shortcut forcing; AdamW step on the weighted loss; optional EMA teacher; save a checkpoint carrying the model and
 training configs beside the weights. Under ``torchrun`` every rank trains on its own slice of each global batch
@@ -17,8 +17,9 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from dreamerad_data.latents import HISTORY_FRAMES, read_latent_clips
+from dreamerad_data.latents import HISTORY_FRAMES
 from dreamerad_models.checkpoint import load_checkpoint, optimiser_step, save_checkpoint
+from dreamerad_models.clip_store import in_memory_clips, streaming_clips
 from dreamerad_models.distributed import DistributedContext, barrier, init_from_env, rank_slice, shutdown, wrap
 from dreamerad_models.ema import ema_copy, ema_update
 from dreamerad_models.shortcut import check_bootstrap_fraction, shortcut_loss, shortcut_targets
@@ -40,6 +41,7 @@ class WorldModelTrainConfig:
     flow_steps: int = 50
     shortcut_steps: int = 150
     batch_size: int = 16
+    buffer_clips: int = 0
     learning_rate: float = 3e-4
     weight_decay: float = 5e-2
     bootstrap_fraction: float = 1.0
@@ -61,6 +63,8 @@ class WorldModelTrainConfig:
                              f"{self.flow_steps}, {self.shortcut_steps}")
         if self.batch_size < 1:
             raise ValueError(f"--batch-size must be >= 1, got {self.batch_size}")
+        if self.buffer_clips < 0:
+            raise ValueError(f"--buffer-clips must be >= 0 (0 = every clip in memory), got {self.buffer_clips}")
         check_bootstrap_fraction(self.bootstrap_fraction)
         if self.ema_decay is not None and not 0.0 <= self.ema_decay < 1.0:
             raise ValueError(f"--ema-decay must lie in [0, 1), got {self.ema_decay}")
@@ -77,43 +81,11 @@ class WorldModelRun:
     model: WorldModel
 
 
-@dataclass(frozen=True)
-class ClipBatch:
-    """Teacher-forced pairs: ``history [B, P, L, C]``, ``actions [B, P, 3]``, ``target [B, L, C]`` (the next frame)."""
-
-    history: torch.Tensor
-    actions: torch.Tensor
-    target: torch.Tensor
-
-
-def load_clips(directory: str | Path) -> tuple[torch.Tensor, torch.Tensor]:
-    """Latent shards -> (latents ``[N, 12, L, C]`` float32, actions ``[N, 12, 3]`` float32)."""
-    clips = list(read_latent_clips(directory))
-    if not clips:
-        raise ValueError(f"{directory}: no latent clips")
-    latents = torch.from_numpy(np.stack([c.latents for c in clips]).astype(np.float32))
-    actions = torch.from_numpy(np.stack([c.actions for c in clips]))
-    return latents, actions
-
-
 def sample_pairs(num_clips: int, num_frames: int, batch_size: int, history: int, generator: torch.Generator) -> torch.Tensor:
     """Random (clip, predicted frame index) pairs ``[B, 2]`` int64; frame indices in [history, num_frames)."""
     clip = torch.randint(num_clips, (batch_size,), generator=generator)
     nxt = torch.randint(history, num_frames, (batch_size,), generator=generator)
     return torch.stack([clip, nxt], dim=1)
-
-
-def gather_batch(latents: torch.Tensor, actions: torch.Tensor, pairs: torch.Tensor, history: int) -> ClipBatch:
-    """Pairs ``[B, 2]`` -> the ``history`` frames before each predicted frame, their actions, and the frame."""
-    pairs = pairs.to(latents.device)
-    clip, nxt = pairs[:, 0], pairs[:, 1]
-    window = nxt[:, None] - history + torch.arange(history, device=latents.device)[None]
-    return ClipBatch(history=latents[clip[:, None], window], actions=actions[clip[:, None], window], target=latents[clip, nxt])
-
-
-def sample_batch(latents: torch.Tensor, actions: torch.Tensor, batch_size: int, history: int, generator: torch.Generator) -> ClipBatch:
-    """Random clips and random next frames 1..8: the ``history`` frames before each, their actions, the frame."""
-    return gather_batch(latents, actions, sample_pairs(latents.shape[0], latents.shape[1], batch_size, history, generator), history)
 
 
 def check_shapes(config: WorldModelConfig, latents: torch.Tensor) -> None:
@@ -139,7 +111,7 @@ def noise_generator(seed: int, rank: int) -> torch.Generator:
 
 
 class ShortcutObjective(nn.Module):
-    """The training loss as one forward pass (what DDP wraps): a ClipBatch -> scalar weighted shortcut loss; the
+    """The training loss as one forward pass (what DDP wraps): a clip_store.ClipBatch -> scalar weighted shortcut loss; the
     condition F is computed once and shared by the student and, without an EMA teacher, the teacher."""
 
     def __init__(self, model: WorldModel) -> None:
@@ -186,11 +158,11 @@ def train_world_model(
     data_generator = torch.Generator().manual_seed(train.seed)  # identical on every rank
     generator = noise_generator(train.seed, ctx.rank)
     try:
-        # 1. Data: every clip in memory, on the training device.
+        # 1. Data on the host: every clip, or a shuffle buffer streamed from the shards (same on every rank).
         config = PRESETS[preset]() if model_config is None else model_config
-        latents, actions = load_clips(latents_dir)
-        check_shapes(config, latents)
-        latents, actions = latents.to(ctx.device), actions.to(ctx.device)
+        clips = (in_memory_clips(latents_dir) if train.buffer_clips == 0
+                 else streaming_clips(latents_dir, train.buffer_clips, train.seed))
+        check_shapes(config, clips.latents)
         # 2. Model (same initial weights on every rank), EMA teacher, DDP wrapper, optimiser.
         model = WorldModel(config).to(ctx.device)
         teacher = None if train.ema_decay is None else ema_copy(model)
@@ -199,9 +171,9 @@ def train_world_model(
         # 3. Loop: stage 1 flow matching, stage 2 shortcut forcing; each rank its slice of the global batch.
         losses, stages = [], []
         for step in range(train.steps):
-            pairs = sample_pairs(latents.shape[0], latents.shape[1], train.batch_size * ctx.world_size,
+            pairs = sample_pairs(clips.num_clips, clips.num_frames, train.batch_size * ctx.world_size,
                                  HISTORY_FRAMES, data_generator)
-            batch = gather_batch(latents, actions, rank_slice(pairs, ctx), HISTORY_FRAMES)
+            batch = clips.batch(rank_slice(pairs, ctx), HISTORY_FRAMES, ctx.device)
             with torch.autocast(ctx.device.type, dtype=torch.bfloat16, enabled=train.bf16):
                 loss = objective(batch.history, batch.actions, batch.target, bootstrap_fraction_at(step, train),
                                  generator, teacher)
@@ -209,6 +181,7 @@ def train_world_model(
             stages.append(stage_at(step, train))
             if teacher is not None and train.ema_decay is not None:
                 ema_update(teacher, model, train.ema_decay)
+            clips.refresh(pairs[:, 0])  # streaming: the clips this step drew make room for new ones
         # 4. Checkpoint with both configs and the EMA weights when there are any (rank 0 only).
         extra = None if teacher is None else {"ema_model": teacher.state_dict()}
         path = save_checkpoint(out, model, config_to_dict(config), asdict(train), extra) if ctx.is_main else None

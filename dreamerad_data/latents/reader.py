@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import dataclasses
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -66,13 +67,20 @@ def latent_writer(
     )
 
 
-def read_latent_clips(directory: str | Path, check_hash: bool = True) -> Iterator[LatentClip]:
-    """Verified latent shards -> LatentClips in (token, trajectory_id) order; LatentShardError on a latent whose
-    size is not L * C, on a missing or repeated frame, or on a frame outside FRAMES."""
+def iter_latent_clips(
+    directory: str | Path, check_hash: bool = True, shard_order: Sequence[int] | None = None
+) -> Iterator[LatentClip]:
+    """Verified latent shards -> LatentClips as soon as their 12 frames are read, shard by shard (manifest order, or
+    the manifest indices ``shard_order``). Memory holds one shard and the clips still missing frames: one or two
+    when a writer writes each clip's frames together, as ``dreamerad latents`` does. LatentShardError on a latent
+    whose size is not L * C, on a missing or repeated frame, or on a frame outside FRAMES."""
     manifest = open_shards(directory, kind=LATENT_SHARD_KIND, schema=LATENT_SCHEMA, check_hash=check_hash)
     tokens, channels = _latent_shape(manifest.config, str(Path(directory) / MANIFEST_NAME))
     size = tokens * channels
-    groups: dict[tuple[str, int], dict[int, tuple[np.ndarray, np.ndarray]]] = {}
+    if shard_order is not None:
+        manifest = dataclasses.replace(manifest, shards=tuple(manifest.shards[k] for k in shard_order))
+    pending: dict[tuple[str, int], dict[int, tuple[np.ndarray, np.ndarray]]] = {}
+    done: set[tuple[str, int]] = set()
     for path, table in iter_tables(directory, manifest):
         latent_type = table.schema.field("latent").type
         if not pa.types.is_fixed_size_list(latent_type) or latent_type.list_size != size:
@@ -87,19 +95,29 @@ def read_latent_clips(directory: str | Path, check_hash: bool = True) -> Iterato
         for r, (token, trajectory, frame) in enumerate(
             zip(table.column("token").to_pylist(), table.column("trajectory_id").to_pylist(), table.column("frame").to_pylist())
         ):
-            frames = groups.setdefault((token, trajectory), {})
+            key = (token, trajectory)
+            frames = pending.setdefault(key, {})
             if frame not in FRAMES:
                 raise LatentShardError(f"{path}: {token!r} trajectory {trajectory}: frame {frame} outside {FRAMES[0]}..{FRAMES[-1]}")
-            if frame in frames:
+            if frame in frames or key in done:
                 raise LatentShardError(f"{path}: {token!r} trajectory {trajectory}: frame {frame} appears twice")
             frames[frame] = (latents[r], actions[r])
-    for (token, trajectory), frames in sorted(groups.items()):
+            if len(frames) == len(FRAMES):
+                del pending[key]
+                done.add(key)
+                yield LatentClip(
+                    token=token,
+                    trajectory_id=trajectory,
+                    latents=np.stack([frames[f][0] for f in FRAMES]),
+                    actions=np.stack([frames[f][1] for f in FRAMES]),
+                )
+    for (token, trajectory), frames in sorted(pending.items()):
         missing = [f for f in FRAMES if f not in frames]
-        if missing:
-            raise LatentShardError(f"{directory}: {token!r} trajectory {trajectory}: missing frames {missing}")
-        yield LatentClip(
-            token=token,
-            trajectory_id=trajectory,
-            latents=np.stack([frames[f][0] for f in FRAMES]),
-            actions=np.stack([frames[f][1] for f in FRAMES]),
-        )
+        raise LatentShardError(f"{directory}: {token!r} trajectory {trajectory}: missing frames {missing}")
+
+
+def read_latent_clips(directory: str | Path, check_hash: bool = True) -> Iterator[LatentClip]:
+    """Every clip of the latent shards in (token, trajectory_id) order (all held in memory to sort them; stream
+    with ``iter_latent_clips``). Errors as ``iter_latent_clips``."""
+    clips = sorted(iter_latent_clips(directory, check_hash), key=lambda clip: (clip.token, clip.trajectory_id))
+    yield from clips
