@@ -28,9 +28,10 @@ _RANK_SCRIPT = textwrap.dedent(
     from dreamerad_models.distributed import init_from_env, shutdown
     from dreamerad_models.train_world_model import WorldModelTrainConfig, train_world_model
 
-    latents, out, dump = sys.argv[1:4]
+    latents, out, dump, buffer_clips = sys.argv[1:5]
     ctx = init_from_env("cpu")
-    config = WorldModelTrainConfig(flow_steps=2, shortcut_steps=2, batch_size=4, threads=1, device="cpu")
+    config = WorldModelTrainConfig(flow_steps=2, shortcut_steps=2, batch_size=4, threads=1, device="cpu",
+                                   buffer_clips=int(buffer_clips))
     run = train_world_model(latents, out, "tiny", config, context=ctx)
     torch.save(run.model.state_dict(), f"{dump}/rank{ctx.rank}.pt")
     with open(f"{dump}/rank{ctx.rank}.json", "w") as f:
@@ -53,13 +54,14 @@ def test_rank_slices_are_disjoint_and_cover_the_global_batch():
         rank_slice(batch, DistributedContext(rank=0, world_size=5))
 
 
-def test_torchrun_two_gloo_ranks_keep_identical_weights(latent_dir, tmp_path):
+@pytest.mark.parametrize("buffer_clips", [0, 3])  # every clip in memory; a 3-clip shuffle buffer of the 6 clips
+def test_torchrun_two_gloo_ranks_keep_identical_weights(latent_dir, tmp_path, buffer_clips):
     script = tmp_path / "rank.py"
     script.write_text(_RANK_SCRIPT)
     torchrun = Path(sys.executable).parent / "torchrun"
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
     command = [str(torchrun), "--standalone", "--nproc_per_node=2", str(script), str(latent_dir),
-               str(tmp_path / "wm.pt"), str(tmp_path)]
+               str(tmp_path / "wm.pt"), str(tmp_path), str(buffer_clips)]
     done = subprocess.run(command, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stderr[-3000:]
     reports = [json.loads((tmp_path / f"rank{r}.json").read_text()) for r in range(2)]
