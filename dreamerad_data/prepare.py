@@ -16,6 +16,7 @@ The lane graph, agents, lights and the human past / future are kept.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -87,20 +88,10 @@ def prepare_all(
     batch_size: int = DEFAULT_BATCH_SIZE,
 ) -> Iterator[Scene]:
     """``prepare_reference`` over many scenes, lazily and in order; PDM-Closed runs ``batch_size`` scenes at a
-    time (``eval.pdm.closed.plan_many``: the same plans, a fraction of the time per scene)."""
-    pending: list[Scene] = []
-    for scene in scenes:
-        pending.append(scene)
-        if len(pending) == batch_size:
-            yield from _prepare_batch(pending, config)
-            pending = []
-    if pending:
-        yield from _prepare_batch(pending, config)
-
-
-def _prepare_batch(scenes: list[Scene], config: ClosedConfig) -> Iterator[Scene]:
-    """``prepared_scene`` of every scene with one ``plan_many`` batch."""
-    plans = plan_many([scene.inputs for scene in scenes], config, batch_size=len(scenes))
+    time (``eval.pdm.closed.plan_many``: the same plans, a fraction of the time per scene). At most one batch of
+    scenes is held."""
+    scenes, planned = itertools.tee(scenes)
+    plans = plan_many((scene.inputs for scene in planned), config, batch_size=batch_size)
     for scene, closed in zip(scenes, plans, strict=True):
         yield prepared_scene(scene, closed)
 
