@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -77,25 +78,16 @@ def pdm_closed_poses(inputs: SceneInputs) -> FloatArray:
 def _pdm_closed_batched(
     scenes: Iterable[Scene], batch_size: int = DEFAULT_BATCH_SIZE
 ) -> Iterator[tuple[Scene, FloatArray]]:
-    """``pdm_closed_poses`` of every scene, in order; scenes without a stored reference planned ``batch_size`` at
-    a time."""
-    pending: list[Scene] = []
-
-    def flush() -> Iterator[tuple[Scene, FloatArray]]:
-        unplanned = [s.inputs for s in pending if not _has_closed_reference(s.inputs)]
-        plans = iter(plan_many(unplanned, batch_size=max(len(unplanned), 1)))
-        for scene in pending:
+    """``pdm_closed_poses`` of every scene, in order: ``batch_size`` scenes at a time, those without a stored
+    reference planned in one ``plan_many`` batch."""
+    iterator = iter(scenes)
+    while chunk := list(itertools.islice(iterator, batch_size)):
+        unplanned = [scene.inputs for scene in chunk if not _has_closed_reference(scene.inputs)]
+        plans = plan_many(unplanned, batch_size=max(len(unplanned), 1))
+        for scene in chunk:
             inputs = scene.inputs
             trajectory = inputs.reference if _has_closed_reference(inputs) else next(plans).trajectory
             yield scene, sample_trajectory(inputs, trajectory)
-
-    for scene in scenes:
-        pending.append(scene)
-        if len(pending) == batch_size:
-            yield from flush()
-            pending = []
-    if pending:
-        yield from flush()
 
 
 #: Agent name -> pose function (``SceneInputs`` -> [8, 3]).
