@@ -2,7 +2,7 @@
 
 Usage: python benchmarks/bench_world_model.py [--seeds 0 1] [--quick] [--bootstrap-fraction F] [--flow-steps N]
                                               [--shortcut-steps N] [--ema-decay D] [--train-scenes N]
-                                              [--token-condition]
+                                              [--token-condition] [--residual-target]
 Synthetic scenes train a BEV autoencoder (one, shared by every seed) and, per seed, an SF-WM (stage 1 flow
 matching, stage 2 shortcut forcing, K_max = 16) and a plain flow-matching model of the same size and step budget
 (shortcut stage off, sampled with the d = d_min it was trained on). On held-out scenes each model imagines the 8
@@ -69,6 +69,7 @@ class BenchConfig:
     bootstrap_fraction: float = 1.0  # the paper's: every stage-2 sample draws d from the grid
     ema_decay: float | None = None  # the paper's: the teacher is the trained network itself
     token_condition: bool = False  # WorldModelConfig.token_condition (the condition through cross-attention only)
+    residual_target: bool = False  # WorldModelConfig.residual_target (the flow generates the next frame itself)
     wm_batch: int = 16
     wm_learning_rate: float = 1e-3
     k_max: int = 16
@@ -176,6 +177,8 @@ def main() -> None:
                              f"flow-matching model trains the same total.")
     parser.add_argument("--token-condition", action="store_true",
                         help="Both models also add the condition's latent tokens to the velocity network's input.")
+    parser.add_argument("--residual-target", action="store_true",
+                        help="Both models generate the change from the last history frame instead of the frame.")
     parser.add_argument("--train-scenes", type=int, default=None,
                         help=f"Training scenes (autoencoder and world models), default {BenchConfig.train_scenes}.")
     parser.add_argument("--ema-decay", type=float, default=None,
@@ -188,6 +191,7 @@ def main() -> None:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
     cfg = dataclasses.replace(QUICK if args.quick else BenchConfig(), bootstrap_fraction=args.bootstrap_fraction,
                               ema_decay=args.ema_decay, token_condition=args.token_condition,
+                              residual_target=args.residual_target,
                               **{k: v for k, v in overrides.items() if v is not None})
     torch.set_num_threads(1)
     started = time.perf_counter()
@@ -205,7 +209,8 @@ def main() -> None:
         rasters, actions = held_out(tmp / "test", ae.config.image_px, float(ae_train["m_per_px"]))
         ceiling = reconstruction_quality(ae, rasters)
         hold = hold_last_quality(ae, rasters)
-        model_config = dataclasses.replace(tiny(), max_steps=cfg.k_max, token_condition=cfg.token_condition)
+        model_config = dataclasses.replace(tiny(), max_steps=cfg.k_max, token_condition=cfg.token_condition,
+                                           residual_target=cfg.residual_target)
         d_min = 1.0 / cfg.k_max
         setup_s = time.perf_counter() - started
         # 3. Per seed: SF-WM (two stages) and plain flow matching with the same step budget; quality and latency.
@@ -239,7 +244,7 @@ def main() -> None:
           f"autoencoder {cfg.ae_steps} steps at {cfg.ae_m_per_px} m/px, positive weight {cfg.ae_positive_weight} (loss "
           f"{ae_run.losses[0]:.3f} -> {ae_run.losses[-1]:.3f}); world models "
           f"{cfg.flow_steps} flow + {cfg.shortcut_steps} shortcut steps, bootstrap fraction {cfg.bootstrap_fraction}, "
-          f"EMA teacher {cfg.ema_decay}, token condition {cfg.token_condition} "
+          f"EMA teacher {cfg.ema_decay}, token condition {cfg.token_condition}, residual target {cfg.residual_target} "
           f"(FM: {cfg.flow_steps + cfg.shortcut_steps} flow), batch {cfg.wm_batch}; one thread")
     print(f"autoencoder reconstruction IoU (ceiling): mean {np.nanmean(ceiling):.3f} ("
           + ", ".join(f"{n} {v:.3f}" for n, v in zip(BEV_CHANNELS, ceiling)) + ")")

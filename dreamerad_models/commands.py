@@ -60,12 +60,15 @@ def train_autoencoder_command(
 @click.option("--ema-decay", type=float, default=None, help="EMA teacher with this decay (default: the network itself).")
 @click.option("--token-condition", is_flag=True,
               help="Also add the condition's latent tokens to the velocity network's input (docs/world_model.md).")
+@click.option("--residual-target", is_flag=True,
+              help="The flow generates the change from the last history frame (docs/world_model.md).")
 @click.option("--bf16", is_flag=True, help="Autocast to bfloat16 on the training device.")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 def train_world_model_command(
     latents: Path, out: Path, preset: str, flow_steps: int, shortcut_steps: int, k_max: int | None, batch_size: int,
-    buffer_clips: int, learning_rate: float, bootstrap_fraction: float, ema_decay: float | None, token_condition: bool, bf16: bool,
+    buffer_clips: int, learning_rate: float, bootstrap_fraction: float, ema_decay: float | None, token_condition: bool,
+    residual_target: bool, bf16: bool,
     device: str, seed: int,
 ) -> None:
     """Train the shortcut-forcing world model on LATENTS (under torchrun: DDP, rank 0 saves)."""
@@ -73,7 +76,8 @@ def train_world_model_command(
         flow_steps=flow_steps, shortcut_steps=shortcut_steps, batch_size=batch_size, buffer_clips=buffer_clips,
         learning_rate=learning_rate, bootstrap_fraction=bootstrap_fraction, ema_decay=ema_decay, bf16=bf16, device=device, seed=seed,
     )
-    model_config = dataclasses.replace(world_model.PRESETS[preset](), token_condition=token_condition)
+    model_config = dataclasses.replace(world_model.PRESETS[preset](), token_condition=token_condition,
+                                       residual_target=residual_target)
     if k_max is not None:
         try:
             model_config = dataclasses.replace(model_config, max_steps=k_max)

@@ -75,9 +75,9 @@ class RolloutCache:
 
 def world_model_preset(config_dict: dict[str, Any]) -> str | None:
     """Name of the world-model preset whose config equals ``config_dict``, else None. Fields a checkpoint lacks
-    take their defaults (it predates them), and ``token_condition`` is a conditioning variant of a preset, not
-    another preset."""
-    found = dataclasses.replace(config_from_dict(config_dict), token_condition=False)
+    take their defaults (it predates them), and ``token_condition`` / ``residual_target`` are variants of a preset
+    (how the condition enters, what the flow generates), not other presets."""
+    found = dataclasses.replace(config_from_dict(config_dict), token_condition=False, residual_target=False)
     for name, factory in WORLD_MODEL_PRESETS.items():
         if factory() == found:
             return name

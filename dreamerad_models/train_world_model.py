@@ -133,7 +133,8 @@ class ShortcutObjective(nn.Module):
         else:
             with torch.no_grad():
                 teacher_fn = teacher.velocity_fn(teacher.condition(history, actions))
-        targets = shortcut_targets(teacher_fn, target, self.model.config.max_steps, generator, bootstrap_fraction)
+        x1 = self.model.flow_target(history, target)
+        targets = shortcut_targets(teacher_fn, x1, self.model.config.max_steps, generator, bootstrap_fraction)
         return shortcut_loss(self.model.velocity(targets.x_t, targets.t, targets.d, cond), targets)
 
 

@@ -12,6 +12,8 @@ Shapes: ``B`` batch, ``P`` history frames, ``L`` latent tokens, ``C`` latent cha
    ``token_condition`` also by adding F's L latent tokens (projected) to its input tokens, as video diffusion
    models concatenate the conditioning frame's latent to the noisy one (the paper does not say how F enters).
 4. Rollout predicts frame after frame with ``steps`` in {1, 2, 4, ..., K_max} Euler steps of size 1 / steps.
+   With ``residual_target`` the flow generates the change from the last history frame, ``z_next - z_last``, and
+   the rollout adds it back (an option; the paper's model generates ``z_next`` itself).
 
 The noise schedule and training targets live in ``dreamerad_models.shortcut``.
 """
@@ -46,6 +48,7 @@ class WorldModelConfig:
     rollout_frames: int = 8  # F (0.5 s .. 4 s)
     frequency_dim: int = 256  # sinusoidal features of t and d
     token_condition: bool = False  # also add F's L latent tokens to phi's input tokens, token by token
+    residual_target: bool = False  # the flow generates z_next - z_last (the rollout adds z_last back)
 
     def validate(self) -> None:
         """Positive sizes, width divisible by heads, K_max a power of two."""
@@ -254,6 +257,15 @@ class WorldModel(nn.Module):
         """Velocity for the next frame: ``Z [B, P, L, C], A [B, P, 3], x_t [B, L, C], t [B], d [B] -> [B, L, C]``."""
         return self.velocity(x_t, t, d, self.condition(latents, actions))
 
+    def flow_target(self, latents: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """The x_1 the flow generates for the next frame ``target [B, L, C]`` after history ``Z [B, P, L, C]``:
+        the frame itself, or with ``residual_target`` its change from the last history frame."""
+        return target - latents[:, -1] if self.config.residual_target else target
+
+    def next_frame(self, latents: torch.Tensor, x1: torch.Tensor) -> torch.Tensor:
+        """Inverse of ``flow_target``: a generated ``x1 [B, L, C]`` -> the next frame's latent."""
+        return latents[:, -1] + x1 if self.config.residual_target else x1
+
     def velocity_fn(self, cond: torch.Tensor) -> Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]:
         """phi with the condition bound: ``(x_t, t, d) -> v`` for ``dreamerad_models.shortcut``."""
         return lambda x_t, t, d: self.velocity(x_t, t, d, cond)
@@ -284,7 +296,7 @@ class WorldModel(nn.Module):
             velocity = self.velocity_fn(cond)
             if step_input is not None:
                 velocity = _fixed_step_input(velocity, step_input)
-            nxt = integrate(velocity, noise, steps)
+            nxt = self.next_frame(window, integrate(velocity, noise, steps))
             future.append(nxt)
             window = torch.cat([window[:, 1:], nxt[:, None]], dim=1)
         return torch.stack(future, dim=1)

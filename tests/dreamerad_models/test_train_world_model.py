@@ -80,3 +80,13 @@ def test_cli_token_condition_reaches_the_checkpoint(latent_dir, tmp_path):
     assert done.exit_code == 0, done.output
     frozen = load_frozen_world_model(tmp_path / "wm.pt", preset="tiny")
     assert frozen.model.config.token_condition and frozen.model.velocity_net.cond_in is not None
+
+
+def test_cli_residual_target_reaches_the_checkpoint_and_keeps_the_preset(latent_dir, tmp_path):
+    from dreamerad_models.imagination import load_frozen_world_model
+
+    done = CliRunner().invoke(train, ["world-model", "--latents", str(latent_dir), "--out", str(tmp_path / "wm.pt"),
+                                      "--flow-steps", "1", "--shortcut-steps", "0", "--residual-target"])
+    assert done.exit_code == 0, done.output
+    frozen = load_frozen_world_model(tmp_path / "wm.pt", preset="tiny")
+    assert frozen.model.config.residual_target and frozen.preset == "tiny"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
 
@@ -151,3 +153,25 @@ def test_preset_of_a_checkpoint_predating_token_condition_and_of_a_token_conditi
     assert world_model_preset(with_tokens) == "tiny"
     wider = world_model.config_to_dict(world_model.WorldModelConfig(width=128))
     assert world_model_preset(wider) is None
+
+
+def test_residual_target_generates_the_change_from_the_last_history_frame():
+    # Same weights with and without residual_target: the residual model's loss on (history, target) is the plain
+    # model's loss on (history, target - z_last), and its rollout is z_last + the plain model's output.
+    from dreamerad_models.train_world_model import ShortcutObjective
+
+    cfg = world_model.tiny()
+    torch.manual_seed(0)
+    plain = WorldModel(cfg)
+    residual = WorldModel(dataclasses.replace(cfg, residual_target=True))
+    residual.load_state_dict(plain.state_dict())
+    b, p, n, c = 3, cfg.history_frames, cfg.latent_tokens, cfg.latent_channels
+    history, actions, target = torch.randn(b, p, n, c), torch.randn(b, p, 3), torch.randn(b, n, c)
+    loss_residual = ShortcutObjective(residual)(history, actions, target, 1.0, torch.Generator().manual_seed(4))
+    loss_plain = ShortcutObjective(plain)(history, actions, target - history[:, -1], 1.0, torch.Generator().manual_seed(4))
+    assert torch.equal(loss_residual, loss_plain)
+    acts = torch.randn(b, p, 3)  # one future frame
+    out_residual = residual.rollout(history, acts, steps=2, generator=torch.Generator().manual_seed(5))
+    out_plain = plain.rollout(history, acts, steps=2, generator=torch.Generator().manual_seed(5))
+    assert torch.allclose(out_residual[:, 0], history[:, -1] + out_plain[:, 0])
+    assert not torch.allclose(out_residual, out_plain)
