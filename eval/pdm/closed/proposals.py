@@ -42,7 +42,7 @@ LEAD_PROGRESS, LEAD_VELOCITY, LEAD_LENGTH_REAR = 0, 1, 2
 class Unrolled:
     """IDM unrolling of ``P`` proposals: ``poses: [P, T, 3]`` path poses, ``idm: [P, T, 2]`` (progress [m],
     velocity [m/s]), ``lead: [P, T, 3]`` leader arrays; ``lateral_idx, longitudinal_idx: [P]``; ``targets_mps: [K]``;
-    rows beyond the proposal horizon stay 0 until ``extend_chosen`` fills them for one proposal."""
+    rows beyond the proposal horizon stay 0 until ``extend_chosen_rows`` fills them for one proposal."""
 
     poses: FloatArray
     idm: FloatArray
@@ -462,29 +462,3 @@ def extend_chosen_rows(b: ProposalBatch, chosen: IntArray) -> None:
     trajectory horizon (in place)."""
     rows = b.row_offset[:-1] + np.asarray(chosen, dtype=np.int64)
     _unroll(b, _rows(b, rows), b.config.proposal_num_poses + 1, b.config.trajectory_num_poses)
-
-
-def generate_proposals(
-    paths: tuple[Path, ...],
-    initial_state: FloatArray,
-    targets_mps: FloatArray,
-    observation: Observation,
-    vehicle: VehicleParameters,
-    config: ClosedConfig,
-) -> tuple[Unrolled, ProposalBatch]:
-    """``PDMGenerator.generate_proposals`` of one scene: every policy on every path over the proposal horizon.
-
-    ``initial_state: [11]`` rear axle; ``targets_mps: [K]``. Returns the unrolled arrays (``T`` = trajectory
-    steps + 1, filled up to the proposal horizon) and the batch ``extend_chosen`` continues with.
-    """
-    batch = proposal_batch((scene_proposals(paths, initial_state, targets_mps, observation, vehicle, config),),
-                           vehicle, config)
-    unroll_proposals(batch)
-    return batch.unrolled(0), batch
-
-
-def extend_chosen(u: Unrolled, batch: ProposalBatch, chosen: int) -> None:
-    """``PDMGenerator.generate_trajectory`` of a one-scene batch: proposal ``chosen`` alone to the trajectory
-    horizon, written into ``u`` (and the batch)."""
-    extend_chosen_rows(batch, np.array([chosen]))
-    u.poses[chosen], u.idm[chosen], u.lead[chosen] = batch.poses[chosen], batch.idm[chosen], batch.lead[chosen]

@@ -14,7 +14,13 @@ import pytest
 from eval.pdm.closed.config import ClosedConfig
 from eval.pdm.closed.observation import Observation
 from eval.pdm.closed.path import interpolate_poses, make_path, offset_poses
-from eval.pdm.closed.proposals import extend_chosen, generate_proposals, proposal_indices
+from eval.pdm.closed.proposals import (
+    extend_chosen_rows,
+    proposal_batch,
+    proposal_indices,
+    scene_proposals,
+    unroll_proposals,
+)
 from eval.pdm.inputs import VehicleParameters
 
 CFG = ClosedConfig()
@@ -36,6 +42,13 @@ def _empty_observation():
         polygons=np.zeros((26, 0), dtype=object), collided=e.astype(bool), map_times_s=np.arange(26) * 0.2,
         sample_res=2,
     )
+
+
+def generate_proposals(paths, state, targets, observation, vehicle, config):
+    """One scene's proposals through the batch API: (its Unrolled, the batch)."""
+    batch = proposal_batch((scene_proposals(paths, state, targets, observation, vehicle, config),), vehicle, config)
+    unroll_proposals(batch)
+    return batch.unrolled(0), batch
 
 
 def _accel(v, v_lead, gap, target):
@@ -87,9 +100,10 @@ def test_extension_fills_the_chosen_row_to_five_seconds():
     path = _straight_path()
     state = np.zeros(11)
     state[0], state[3] = 10.0, 5.0
-    u, ctx = generate_proposals((path,), state, np.array([3.0, 15.0]), _empty_observation(), VEH, CFG)
+    u, batch = generate_proposals((path,), state, np.array([3.0, 15.0]), _empty_observation(), VEH, CFG)
     assert np.all(u.idm[:, 41:] == 0.0)
-    extend_chosen(u, ctx, 1)
+    extend_chosen_rows(batch, np.array([1]))
+    u = batch.unrolled(0)
     assert np.all(u.idm[1, 41:, 0] > u.idm[1, 40, 0]) and np.all(u.idm[0, 41:] == 0.0)
 
 
