@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from dreamerad_data.latents import HISTORY_FRAMES, read_latent_clips
+from dreamerad_data.latents import HISTORY_FRAMES, iter_latent_clips
 from dreamerad_data.latents.candidates import CANDIDATE_ID_OFFSET, HUMAN_TRAJECTORY_ID, vocabulary_entry
 from dreamerad_data.shards import read_manifest
 from dreamerad_data.vocab import load_vocabulary
@@ -85,19 +85,19 @@ def latent_vocabulary(latents_dir: str | Path) -> dict[str, Any] | None:
 
 
 def load_policy_data(latents_dir: str | Path) -> PolicyData:
-    """Latent shards -> PolicyData of every token with a human clip (token order)."""
-    tokens, history, ego, human = [], [], [], []
+    """Latent shards -> PolicyData of every token with a human clip (token order). The shards are streamed, so
+    only the human clips' history, ego actions and future are kept, not the candidate clips' latents."""
+    rows = []
     candidates: dict[str, list[int]] = {}
-    for clip in read_latent_clips(latents_dir):
+    for clip in iter_latent_clips(latents_dir):
         if clip.trajectory_id != HUMAN_TRAJECTORY_ID:
             candidates.setdefault(clip.token, []).append(clip.trajectory_id - CANDIDATE_ID_OFFSET)
             continue
-        tokens.append(clip.token)
-        history.append(clip.latents[:HISTORY_FRAMES].astype(np.float32))
-        ego.append(clip.actions[:EGO_FRAMES])
-        human.append(compose_actions(clip.actions[EGO_FRAMES : EGO_FRAMES + FUTURE_POSES]))
-    if not tokens:
+        rows.append((clip.token, clip.latents[:HISTORY_FRAMES].astype(np.float32), clip.actions[:EGO_FRAMES],
+                     compose_actions(clip.actions[EGO_FRAMES : EGO_FRAMES + FUTURE_POSES])))
+    if not rows:
         raise ValueError(f"--latents {latents_dir}: no human clips (trajectory 0)")
+    tokens, history, ego, human = zip(*sorted(rows, key=lambda row: row[0]))
     return PolicyData(
         tokens=tuple(tokens),
         history=torch.from_numpy(np.stack(history)),
