@@ -114,7 +114,6 @@ class _Setup:
     lane_map: LaneMap
     raw_route: RouteBlocks
     route: RouteBlocks
-    observation: Observation
     start: StartingLane
     target_block: int
     search: SearchResult
@@ -164,7 +163,7 @@ def _setup(inputs: SceneInputs, config: ClosedConfig) -> _Setup:
     targets = target_velocities(speed_limit, np.asarray(config.idm.speed_limit_fractions),
                                 config.idm.fallback_target_velocity_mps)
     proposals = scene_proposals(paths, state, targets, observation, vehicle, config)
-    return _Setup(inputs, lane_map, raw_route, route, observation, start, target_block, search, centerline,
+    return _Setup(inputs, lane_map, raw_route, route, start, target_block, search, centerline,
                   drivable_subset(inputs.map, dmap), speed_limit, proposals)
 
 
@@ -186,7 +185,8 @@ def _plan_batch(setups: list[_Setup], config: ClosedConfig, simulator_config: Si
     unroll_proposals(batch)
     simulated = _simulate(setups, batch, config, simulator_config)
     per_scene = [simulated[batch.row_offset[k] : batch.row_offset[k + 1]].copy() for k in range(len(setups))]
-    scores = [score_proposals(s.inputs, states, s.observation, s.centerline, s.route, s.lane_map, s.drivable, config)
+    scores = [score_proposals(s.inputs, states, s.proposals.observation, s.centerline, s.route, s.lane_map,
+                              s.drivable, config)
               for s, states in zip(setups, per_scene)]
     chosen = [select_proposal(result.pdm_score[:, -1]) for result in scores]
     extend_chosen_rows(batch, np.array(chosen, dtype=np.int64))
@@ -224,8 +224,8 @@ def _closed_plan(s: _Setup, unrolled: Unrolled, simulated: FloatArray, scores: S
         simulated_states=simulated,
         scores=scores,
         chosen=chosen,
-        observation_tokens=s.observation.tokens,
-        collided_tokens=s.observation.collided_tokens,
+        observation_tokens=s.proposals.observation.tokens,
+        collided_tokens=s.proposals.observation.collided_tokens,
     )
 
 

@@ -236,13 +236,12 @@ def proposal_batch(scenes: tuple[SceneProposals, ...], vehicle: VehicleParameter
     num_l = np.array([len(s.paths) for s in scenes], dtype=np.int64)
     row_offset = np.concatenate([[0], np.cumsum(num_p)])
     path_offset = np.concatenate([[0], np.cumsum(num_l)])
-    row_path, row_longitudinal, row_targets, row_scene = [], [], [], []
+    row_path, row_longitudinal, row_targets = [], [], []
     for s, scene in enumerate(scenes):
         lateral, longitudinal = proposal_indices(len(scene.paths), scene.targets_mps.shape[0])
         row_path.append(lateral + path_offset[s])
         row_longitudinal.append(longitudinal)
         row_targets.append(scene.targets_mps[longitudinal])
-        row_scene.append(np.full(lateral.shape[0], s, dtype=np.int64))
     observations = [s.observation for s in scenes]
     stack = stack_paths(tuple(p for s in scenes for p in s.paths))
     num_cols = np.array([o.headings.shape[0] for o in observations], dtype=np.int64)
@@ -253,7 +252,7 @@ def proposal_batch(scenes: tuple[SceneProposals, ...], vehicle: VehicleParameter
         config=config,
         row_offset=row_offset,
         path_offset=path_offset,
-        row_scene=np.concatenate(row_scene),
+        row_scene=np.repeat(np.arange(len(scenes)), num_p),
         row_path=np.concatenate(row_path),
         row_longitudinal=np.concatenate(row_longitudinal),
         row_targets_mps=np.concatenate(row_targets),
@@ -279,17 +278,15 @@ def proposal_batch(scenes: tuple[SceneProposals, ...], vehicle: VehicleParameter
 class _Rows:
     """Per-call constants of the rows being unrolled (hoisted out of the step loop): ``rows: [R]`` batch rows,
     ``scene: [R]``, ``lateral: [R]`` global path index, ``targets_mps: [R]``, the rows' padded path arrays
-    ``progress_m: [R, V]`` / ``unwrapped: [R, V, 3]`` / ``last: [R]`` (vertex count - 1) / ``length_m: [R]``,
-    ``flat_offset: [R]`` (row start in the flattened ``[R * V]`` path arrays), ``slope_flat: [R * V, 3]`` the
-    rows' segment slopes (``ProposalBatch.slope``), and ``arange: [R]``."""
+    ``progress_m: [R, V]`` / ``last: [R]`` (vertex count - 1) / ``length_m: [R]``, the flattened ``[R * V]`` path
+    arrays ``progress_flat``, ``unwrapped_flat`` (poses, heading unwrapped) and ``slope_flat`` (the rows' segment
+    slopes, ``ProposalBatch.slope``) with ``flat_offset: [R]`` each row's start in them, and ``arange: [R]``."""
 
     rows: IntArray
     scene: IntArray
     lateral: IntArray
-    lateral_list: list[int]
     targets_mps: FloatArray
     progress_m: FloatArray
-    unwrapped: FloatArray
     last: IntArray
     length_m: FloatArray
     arange: IntArray
@@ -303,11 +300,11 @@ def _rows(b: ProposalBatch, rows: IntArray) -> _Rows:
     """The constants of batch ``rows`` for ``_step``."""
     lateral = b.row_path[rows]
     progress = b.stack.progress_m[lateral]
-    unwrapped = b.stack.unwrapped[lateral]
     num_r, num_v = progress.shape
-    return _Rows(rows, b.row_scene[rows], lateral, lateral.tolist(), b.row_targets_mps[rows], progress, unwrapped,
-                 b.stack.count[lateral] - 1, b.stack.length_m[lateral], np.arange(num_r), progress.reshape(-1),
-                 unwrapped.reshape(-1, 3), np.arange(num_r) * num_v, b.slope[lateral].reshape(-1, 3))
+    return _Rows(rows, b.row_scene[rows], lateral, b.row_targets_mps[rows], progress, b.stack.count[lateral] - 1,
+                 b.stack.length_m[lateral], np.arange(num_r), progress.reshape(-1),
+                 b.stack.unwrapped[lateral].reshape(-1, 3), np.arange(num_r) * num_v,
+                 b.slope[lateral].reshape(-1, 3))
 
 
 def _navsim_first(scene: SceneProposals, lateral: int, m: int, tied_cols: IntArray, node_capacity: int) -> int:
@@ -368,7 +365,7 @@ def _update_leaders(b: ProposalBatch, r: _Rows, time_idx: int) -> None:
             for k in np.flatnonzero(has_ahead & ((masked == nearest_dist[:, None]).sum(axis=1) > 1)):
                 s = int(r.scene[k])
                 tied = table.cols[s][masked[k] == nearest_dist[k]]
-                nearest_col[k] = _navsim_first(b.scenes[s], r.lateral_list[k] - int(b.path_offset[s]), m, tied,
+                nearest_col[k] = _navsim_first(b.scenes[s], int(r.lateral[k] - b.path_offset[s]), m, tied,
                                                b.config.strtree_node_capacity)
             is_object = has_ahead & (nearest_col < b.num_objects[r.scene])
             if is_object.any():
