@@ -96,7 +96,8 @@ def in_memory_clips(directory: str | Path) -> ClipStore:
 def shard_passes(directory: str | Path, seed: int) -> Iterator[LatentClip]:
     """The clips of ``directory`` pass after pass without end, pass k in the shard order of a permutation drawn
     from (seed, k); shard hashes are checked on the first pass."""
-    num_shards = len(open_shards(directory, kind=LATENT_SHARD_KIND, schema=LATENT_SCHEMA).shards)
+    manifest = open_shards(directory, kind=LATENT_SHARD_KIND, schema=LATENT_SCHEMA, check_hash=False)
+    num_shards = len(manifest.shards)  # the hashes are checked once, by the first pass
     k = 0
     while True:
         order = np.random.default_rng([seed, k]).permutation(num_shards)

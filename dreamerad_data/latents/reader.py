@@ -111,7 +111,8 @@ def iter_latent_clips(
                     latents=np.stack([frames[f][0] for f in FRAMES]),
                     actions=np.stack([frames[f][1] for f in FRAMES]),
                 )
-    for (token, trajectory), frames in sorted(pending.items()):
+    if pending:  # clips the shards never completed; the first one (by token, trajectory) is named
+        (token, trajectory), frames = min(pending.items())
         missing = [f for f in FRAMES if f not in frames]
         raise LatentShardError(f"{directory}: {token!r} trajectory {trajectory}: missing frames {missing}")
 
