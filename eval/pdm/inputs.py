@@ -287,6 +287,16 @@ class Polygons:
             _check(bad.size == 0, f"{field_name}.polygon_offsets", f"polygon {bad[0] if bad.size else ''} has no ring", token)
 
 
+def _ranges(starts: IntArray, stops: IntArray) -> IntArray:
+    """Concatenated ``arange(starts[k], stops[k])`` over k -> ``[sum(stops - starts)]`` int64."""
+    lengths = stops - starts
+    total = int(lengths.sum())
+    if total == 0:
+        return np.zeros(0, dtype=np.int64)
+    shift = np.repeat(starts - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths)
+    return (np.arange(total, dtype=np.int64) + shift).astype(np.int64)
+
+
 def _close_rings(vertices: FloatArray, ring_offsets: IntArray) -> tuple[FloatArray, IntArray]:
     """Append each ring's first vertex at its end (shapely's ragged input wants closed rings)."""
     starts = ring_offsets[:-1]
@@ -315,22 +325,15 @@ class MapPolygons:
 
     def subset(self, indices: IntArray) -> "MapPolygons":
         """Polygons at ``indices`` (in that order)."""
-        rings = [self._rings_of(int(i)) for i in indices]
-        vertices, ring_lengths, rings_per_polygon = [], [], []
-        for polygon_rings in rings:
-            rings_per_polygon.append(len(polygon_rings))
-            for ring in polygon_rings:
-                vertices.append(ring)
-                ring_lengths.append(len(ring))
-        verts = np.concatenate(vertices) if vertices else np.zeros((0, 2), dtype=np.float64)
+        indices = np.asarray(indices, dtype=np.int64).reshape(-1)
+        p = self.polygons
+        rings = _ranges(p.polygon_offsets[indices], p.polygon_offsets[indices + 1])
+        ring_lengths = p.ring_offsets[rings + 1] - p.ring_offsets[rings]
+        verts = p.vertices[_ranges(p.ring_offsets[rings], p.ring_offsets[rings + 1])]
         ring_offsets = np.concatenate([[0], np.cumsum(ring_lengths)]).astype(np.int64)
+        rings_per_polygon = p.polygon_offsets[indices + 1] - p.polygon_offsets[indices]
         polygon_offsets = np.concatenate([[0], np.cumsum(rings_per_polygon)]).astype(np.int64)
         return MapPolygons(self.tokens[indices], self.layers[indices], Polygons(verts, ring_offsets, polygon_offsets))
-
-    def _rings_of(self, index: int) -> list[FloatArray]:
-        p = self.polygons
-        first, last = int(p.polygon_offsets[index]), int(p.polygon_offsets[index + 1])
-        return [p.vertices[p.ring_offsets[r] : p.ring_offsets[r + 1]] for r in range(first, last)]
 
     def validate(self, token: str | None = None) -> None:
         """Counts agree; every layer is a nuPlan SemanticMapLayer name."""

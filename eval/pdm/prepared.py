@@ -311,10 +311,17 @@ def build_obstacles(inputs: SceneInputs, config: ScorerConfig) -> Obstacles:
     )
 
 
-def build_drivable_map(inputs: SceneInputs) -> DrivableMap:
-    """The drivable map in input order with NavSim's layer groups."""
+def build_drivable_map(inputs: SceneInputs, polygons: ObjectArray | None = None) -> DrivableMap:
+    """The drivable map in input order with NavSim's layer groups; ``polygons: [M]`` the shapely polygons of
+    ``inputs.map.drivable_subset()`` where the caller has them already (prepared in place), else built here."""
     sub = inputs.map.drivable_subset()
-    polys = _prepared(sub.polygons.to_shapely())
+    if polygons is None:
+        polygons = sub.polygons.to_shapely()
+    elif polygons.shape != (sub.tokens.shape[0],):
+        raise InputError(
+            "map.polygons", f"{polygons.shape[0]} given polygons for {sub.tokens.shape[0]} drivable ones", inputs.token
+        )
+    polys = _prepared(polygons)
     bounds = np.asarray(shapely.bounds(polys)).reshape(-1, 4)
     layers = sub.layers
     lane = np.isin(layers, _LANE_LAYERS)
@@ -371,9 +378,13 @@ def history_padding(inputs: SceneInputs, config: ScorerConfig) -> FloatArray:
 
 
 def prepare_scene(
-    inputs: SceneInputs, config: ScorerConfig = DEFAULT_CONFIG, with_history: bool = True
+    inputs: SceneInputs,
+    config: ScorerConfig = DEFAULT_CONFIG,
+    with_history: bool = True,
+    drivable_polygons: ObjectArray | None = None,
 ) -> PreparedScene:
-    """Build the per-scene structures once (obstacles per frame, drivable map, centerline, history padding)."""
+    """Build the per-scene structures once (obstacles per frame, drivable map, centerline, history padding);
+    ``drivable_polygons`` as in ``build_drivable_map``."""
     centerline_xy = np.ascontiguousarray(inputs.route.centerline[:, :2], dtype=np.float64)
     line = shapely.linestrings(centerline_xy)
     shapely.prepare(line)
@@ -387,7 +398,7 @@ def prepare_scene(
         vehicle=inputs.vehicle,
         num_frames=int(inputs.agents.time_us.shape[0]),
         obstacles=build_obstacles(inputs, config),
-        drivable_map=build_drivable_map(inputs),
+        drivable_map=build_drivable_map(inputs, drivable_polygons),
         centerline_xy=centerline_xy,
         centerline=line,
         lane_keeping_band=(inner, outer),

@@ -119,6 +119,7 @@ class _Setup:
     search: SearchResult
     centerline: FloatArray
     drivable: MapPolygons
+    drivable_polygons: np.ndarray  # [M] shapely polygons of ``drivable`` (the lane map's)
     speed_limit_mps: float | None
     proposals: SceneProposals
 
@@ -164,7 +165,7 @@ def _setup(inputs: SceneInputs, config: ClosedConfig) -> _Setup:
                                 config.idm.fallback_target_velocity_mps)
     proposals = scene_proposals(paths, state, targets, observation, vehicle, config)
     return _Setup(inputs, lane_map, raw_route, route, start, target_block, search, centerline,
-                  drivable_subset(inputs.map, dmap), speed_limit, proposals)
+                  drivable_subset(inputs.map, dmap), dmap.polygons, speed_limit, proposals)
 
 
 def _simulate(setups: list[_Setup], batch: ProposalBatch, config: ClosedConfig,
@@ -186,7 +187,7 @@ def _plan_batch(setups: list[_Setup], config: ClosedConfig, simulator_config: Si
     simulated = _simulate(setups, batch, config, simulator_config)
     per_scene = [simulated[batch.row_offset[k] : batch.row_offset[k + 1]].copy() for k in range(len(setups))]
     scores = [score_proposals(s.inputs, states, s.proposals.observation, s.centerline, s.route, s.lane_map,
-                              s.drivable, config)
+                              s.drivable, config, drivable_polygons=s.drivable_polygons)
               for s, states in zip(setups, per_scene)]
     chosen = [select_proposal(result.pdm_score[:, -1]) for result in scores]
     extend_chosen_rows(batch, np.array(chosen, dtype=np.int64))

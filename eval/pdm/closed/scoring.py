@@ -122,10 +122,12 @@ def score_proposals(
     drivable: MapPolygons,
     config: ClosedConfig,
     scorer_config: ScorerConfig = DEFAULT_CONFIG,
+    drivable_polygons: np.ndarray | None = None,
 ) -> ScoreResult:
-    """Score ``simulated: [P, 41, 11]`` in one batch (EP normalised over the P proposals) -> ``[P, 1]`` results."""
+    """Score ``simulated: [P, 41, 11]`` in one batch (EP normalised over the P proposals) -> ``[P, 1]`` results;
+    ``drivable_polygons: [M]`` the planner's shapely polygons of ``drivable`` (built again when None)."""
     scene = scoring_inputs(inputs, observation, centerline, route, lane_map, drivable, config)
-    prepared = prepare_scene(scene, scorer_config, with_history=False)
+    prepared = prepare_scene(scene, scorer_config, with_history=False, drivable_polygons=drivable_polygons)
     # The planner only ranks its proposals: no map-object causes (NavSim's scorer has none either).
     return score_states(prepared, simulated, scorer_config, (4.0,), pairwise=False, map_causes=False)
 

@@ -90,6 +90,12 @@ class _BoxCandidates:
         else:
             self.sorted = _SortedPoints(np.stack([x, y], axis=1))
 
+    def occupied(self) -> IntArray:
+        """Indices of the boxes holding at least one point (ascending; every box on large inputs)."""
+        if self.dense is not None:
+            return np.flatnonzero(self.dense.any(axis=1))
+        return np.arange(self.bounds.shape[0])
+
     def of(self, k: int, keep: BoolArray) -> IntArray:
         """Points inside box ``k`` with ``keep`` set (``keep: [N] bool``)."""
         if self.dense is not None:
@@ -100,36 +106,40 @@ class _BoxCandidates:
 
 def _inside_any(
     drivable_map: DrivableMap,
-    pts: _SortedPoints,
+    xy: FloatArray,
     polygon_idx: IntArray,
-    n: int,
     known: BoolArray | None = None,
 ) -> BoolArray:
-    """``[n]``: point strictly inside at least one of the polygons (``known`` points are taken as inside; tested
-    in map order, found points skipped)."""
+    """``[N]``: point of ``xy [N, 2]`` strictly inside at least one of the polygons (``known`` points are taken as
+    inside; tested in map order, found points skipped)."""
+    n = xy.shape[0]
     found = np.zeros(n, dtype=bool) if known is None else known.copy()
     if n == 0 or polygon_idx.size == 0:
         return found
-    boxes = _BoxCandidates(pts.x, pts.y, drivable_map.bounds[polygon_idx])
-    for k, j in enumerate(polygon_idx.tolist()):
+    x, y = xy[:, 0], xy[:, 1]
+    boxes = _BoxCandidates(x, y, drivable_map.bounds[polygon_idx])
+    for k in boxes.occupied().tolist():
+        j = int(polygon_idx[k])
         cand = boxes.of(k, ~found)
         if cand.size:
-            found[cand] = shapely.contains_xy(drivable_map.polygons[j], pts.x[cand], pts.y[cand])
+            found[cand] = shapely.contains_xy(drivable_map.polygons[j], x[cand], y[cand])
     return found
 
 
-def _first_container(
-    drivable_map: DrivableMap, pts: _SortedPoints, polygon_idx: IntArray, n: int
-) -> IntArray:
-    """``[n]``: index of the first polygon (in ``polygon_idx`` order) strictly containing each point, -1 if none."""
+def _first_container(drivable_map: DrivableMap, xy: FloatArray, polygon_idx: IntArray) -> IntArray:
+    """``[N]``: index of the first polygon (in ``polygon_idx`` order) strictly containing each point of ``xy [N,
+    2]``, -1 if none."""
+    n = xy.shape[0]
     found = np.full(n, -1, dtype=np.int64)
     if n == 0 or polygon_idx.size == 0:
         return found
-    boxes = _BoxCandidates(pts.x, pts.y, drivable_map.bounds[polygon_idx])
-    for k, j in enumerate(polygon_idx.tolist()):
+    x, y = xy[:, 0], xy[:, 1]
+    boxes = _BoxCandidates(x, y, drivable_map.bounds[polygon_idx])
+    for k in boxes.occupied().tolist():
+        j = int(polygon_idx[k])
         cand = boxes.of(k, found < 0)
         if cand.size:
-            found[cand[shapely.contains_xy(drivable_map.polygons[j], pts.x[cand], pts.y[cand])]] = j
+            found[cand[shapely.contains_xy(drivable_map.polygons[j], x[cand], y[cand])]] = j
     return found
 
 
@@ -206,14 +216,14 @@ def _compute_ego_areas_sparse(
     poses = p * t
     corners_xy = coords[:, :, : BBCoordsIndex.CENTER].reshape(-1, 2)
     cx, cy = corners_xy[:, 0], corners_xy[:, 1]
-    centers = _SortedPoints(coords[:, :, BBCoordsIndex.CENTER].reshape(-1, 2))
-    rears = _SortedPoints(rear_axle_xy.reshape(-1, 2))
+    centers = coords[:, :, BBCoordsIndex.CENTER].reshape(-1, 2)
+    rears = rear_axle_xy.reshape(-1, 2)
     # Centre lane first (on-route lanes tried first, so "centre in an on-route lane" falls out); most poses lie
     # in it entirely, which resolves their multiple-lanes flag. Corners inside a lane that is covered by a
     # drivable-area polygon are drivable without testing the area polygons.
     on_route = np.isin(drivable_map.lane_idx, drivable_map.on_route_lane_idx)
     lane_order = np.concatenate([drivable_map.lane_idx[on_route], drivable_map.lane_idx[~on_route]])
-    lane_of_center = _first_container(drivable_map, centers, lane_order, poses)
+    lane_of_center = _first_container(drivable_map, centers, lane_order)
     center_on_route = np.isin(lane_of_center, drivable_map.on_route_lane_idx)
     resolved = np.zeros(poses, dtype=bool)
     drivable = np.zeros(poses * 4, dtype=bool)
@@ -232,7 +242,8 @@ def _compute_ego_areas_sparse(
     rest_x, rest_y = corners_xy[open_pts, 0], corners_xy[open_pts, 1]
     rest_pose = open_pts // 4
     boxes = _BoxCandidates(rest_x, rest_y, drivable_map.bounds[drivable_map.lane_idx])
-    for k, j in enumerate(drivable_map.lane_idx.tolist()):
+    for k in boxes.occupied().tolist():
+        j = int(drivable_map.lane_idx[k])
         cand = boxes.of(k, ~any_full[rest_pose])
         if cand.size == 0:
             continue
@@ -244,11 +255,10 @@ def _compute_ego_areas_sparse(
         any_full |= per_pose == 4
     # Drivable area: corners not yet known to be drivable against the area polygons.
     unknown = np.flatnonzero(~drivable)
-    pending = _SortedPoints(corners_xy[unknown])
-    drivable[unknown] = _inside_any(drivable_map, pending, drivable_map.area_idx, unknown.size)
+    drivable[unknown] = _inside_any(drivable_map, corners_xy[unknown], drivable_map.area_idx)
     corner_ok = drivable.reshape(poses, 4)
-    center_inter = _inside_any(drivable_map, centers, drivable_map.intersection_idx, poses)
-    rear_inter = _inside_any(drivable_map, rears, drivable_map.intersection_idx, poses)
+    center_inter = _inside_any(drivable_map, centers, drivable_map.intersection_idx)
+    rear_inter = _inside_any(drivable_map, rears, drivable_map.intersection_idx)
     shape = (p, t)
     return EgoAreas(
         multiple_lanes=((lanes_touched > 1) & ~any_full).reshape(shape),
