@@ -75,17 +75,19 @@ def ego_coords(states: FloatArray, vehicle: VehicleParameters) -> FloatArray:
 def box_corners(
     centers: FloatArray, headings: FloatArray, lengths: FloatArray, widths: FloatArray
 ) -> FloatArray:
-    """Oriented-box corners (FL, RL, RR, FR) of centres ``[..., 2]`` -> ``[..., 4, 2]`` (nuPlan ``OrientedBox``)."""
+    """Oriented-box corners (FL, RL, RR, FR) of centres ``[..., 2]`` -> ``[..., 4, 2]`` (nuPlan ``OrientedBox``).
+
+    ``translate_lon_lat``'s arithmetic per corner, with the four trigonometric terms computed once."""
     hl, hw = lengths / 2.0, widths / 2.0
-    return np.stack(
-        [
-            translate_lon_lat(centers, headings, hl, hw),
-            translate_lon_lat(centers, headings, -hl, hw),
-            translate_lon_lat(centers, headings, -hl, -hw),
-            translate_lon_lat(centers, headings, hl, -hw),
-        ],
-        axis=-2,
-    )
+    cos_h, sin_h = np.cos(headings), np.sin(headings)
+    half_pi = np.pi / 2.0
+    cos_l, sin_l = np.cos(headings + half_pi), np.sin(headings + half_pi)
+    shape = np.broadcast_shapes(np.shape(centers)[:-1], np.shape(headings), np.shape(hl), np.shape(hw))
+    out = np.empty(shape + (4, 2), dtype=np.float64)
+    for row, lon, lat in ((0, hl, hw), (1, -hl, hw), (2, -hl, -hw), (3, hl, -hw)):
+        out[..., row, 0] = centers[..., 0] + ((lat * cos_l) + (lon * cos_h))
+        out[..., row, 1] = centers[..., 1] + ((lat * sin_l) + (lon * sin_h))
+    return out
 
 
 def closed_rings(corners: FloatArray) -> FloatArray:
@@ -103,10 +105,54 @@ def polygons_from_corners(corners: FloatArray) -> ObjectArray:
     return shapely.polygons(closed_rings(corners))
 
 
+def box_centroids(corners: FloatArray) -> FloatArray:
+    """Centroids [m] of the box polygons of ``corners [N, 4 or 5, 2]`` (ring FL, RL, RR, FR, FL) -> ``[N, 2]``.
+
+    GEOS's polygon centroid in its own arithmetic, bit for bit: the triangle fan from the ring's first vertex,
+    sum(area2 * (p0 + p1 + p2)) / 3 / sum(area2) (its two zero-area triangles add nothing, and its orientation
+    sign cancels). Degenerate boxes (zero area) go to GEOS itself.
+    """
+    p0, p1, p2, p3 = corners[:, 0], corners[:, 1], corners[:, 2], corners[:, 3]
+
+    def area2(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
+        return (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
+
+    first, second = area2(p0, p1, p2), area2(p0, p2, p3)
+    total = first + second
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = (first[:, None] * ((p0 + p1) + p2) + second[:, None] * ((p0 + p2) + p3)) / 3 / total[:, None]
+    flat = np.flatnonzero(total == 0.0)
+    if flat.size:
+        out[flat] = shapely.get_coordinates(shapely.centroid(polygons_from_corners(corners[flat])))
+    return out
+
+
+def sliding_window_reduce(values: FloatArray, length: int, op: np.ufunc) -> FloatArray:
+    """``op`` (an associative, idempotent ufunc such as ``np.fmin``) over windows of ``length`` along axis 1:
+    ``[A, T, ...]`` -> ``[A, T - length + 1, ...]``, out[:, t] = op over values[:, t : t + length]. Windows of
+    doubling size, so about log2(length) calls; min / max are exact, so equal to a direct reduction."""
+    n = values.shape[1] - length + 1
+    if length < 1 or n < 1:
+        raise ValueError(f"window length {length} for {values.shape[1]} frames")
+    out: FloatArray | None = None
+    span, offset, rest, windows = 1, 0, length, values
+    while rest:
+        if rest & 1:
+            part = windows[:, offset : offset + n]
+            out = part.copy() if out is None else op(out, part)
+            offset += span
+        rest >>= 1
+        if rest:
+            windows = op(windows[:, :-span], windows[:, span:])
+            span *= 2
+    return out
+
+
 def bounds_of_points(points: FloatArray) -> FloatArray:
     """Axis-aligned bounds of ``[..., K, 2]`` points -> ``[..., 4]`` (xmin, ymin, xmax, ymax)."""
-    lo = points.min(axis=-2)
-    hi = points.max(axis=-2)
+    lo, hi = points[..., 0, :], points[..., 0, :]
+    for k in range(1, points.shape[-2]):  # pairwise over the K points: few calls on long leading axes
+        lo, hi = np.minimum(lo, points[..., k, :]), np.maximum(hi, points[..., k, :])
     return np.concatenate([lo, hi], axis=-1)
 
 

@@ -6,6 +6,7 @@ Shape letters: ``O`` obstacles (LogReplay agents, then red-light lane connectors
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,10 +19,12 @@ from eval.pdm.geometry import (
     ObjectArray,
     PolygonGrid,
     bounds_of_points,
+    box_centroids,
     box_corners,
     build_polygon_grid,
     ego_coords,
     polygons_from_corners,
+    sliding_window_reduce,
 )
 from eval.pdm.simulate.interpolate import LINEAR_COLUMNS
 from eval.pdm.inputs import (
@@ -197,9 +200,60 @@ def initial_ego_polygon(inputs: SceneInputs) -> object:
 
 def build_obstacles(inputs: SceneInputs, config: ScorerConfig) -> Obstacles:
     """LogReplay agents (t = 0 overlaps with the ego removed from all frames) plus red on-route connectors."""
-    agents = inputs.agents
-    num_frames = int(agents.time_us.shape[0])
-    states = agents.states
+    return build_obstacles_many([inputs], config)[0]
+
+
+def build_obstacles_many(scenes: Sequence[SceneInputs], config: ScorerConfig) -> list[Obstacles]:
+    """``build_obstacles`` of every scene; the agents' boxes, polygons and bounds are computed in one pass over
+    all scenes sharing a frame count and a vehicle (the same values as scene by scene)."""
+    groups: dict[tuple[int, VehicleParameters], list[int]] = {}
+    for k, inputs in enumerate(scenes):
+        groups.setdefault((int(inputs.agents.time_us.shape[0]), inputs.vehicle), []).append(k)
+    out: list[Obstacles | None] = [None] * len(scenes)
+    for members in groups.values():
+        group = [scenes[k] for k in members]
+        agents = _agent_obstacles(group, config)
+        for g, (k, inputs) in enumerate(zip(members, group)):
+            out[k] = _scene_obstacles(inputs, config, agents, g)
+    return out  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class _AgentObstacles:
+    """The kept agents of several scenes (same frame count T and vehicle), stacked: ``scene: [K]`` scene of each
+    kept row (ascending), ``keep: [K]`` its row in the scene's agents, the per-row arrays of ``Obstacles``
+    (``valid, polygons, bounds, centroids, corners [K, T, ...]``, ``window_bounds [K, T - k, 4]``), and
+    ``removed: [A] bool`` over the scenes' stacked agents with ``agent_offsets: [S + 1]``."""
+
+    scene: IntArray
+    keep: IntArray
+    is_agent_type: BoolArray
+    is_stopped: BoolArray
+    valid: BoolArray
+    polygons: ObjectArray
+    bounds: FloatArray
+    centroids: FloatArray
+    corners: FloatArray
+    window_bounds: FloatArray
+    removed: BoolArray
+    agent_offsets: IntArray
+
+    def scene_rows(self, g: int) -> slice:
+        """The kept rows of scene ``g``."""
+        lo, hi = np.searchsorted(self.scene, [g, g + 1], side="left")
+        return slice(int(lo), int(hi))
+
+
+def _agent_obstacles(scenes: Sequence[SceneInputs], config: ScorerConfig) -> _AgentObstacles:
+    """Steps 1-2 of ``build_obstacles`` over the stacked agents of ``scenes`` (one frame count, one vehicle)."""
+    counts = np.array([s.agents.num_agents for s in scenes], dtype=np.int64)
+    agent_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    agent_scene = np.repeat(np.arange(len(scenes)), counts)
+    num_frames = int(scenes[0].agents.time_us.shape[0])
+    states = np.concatenate([s.agents.states for s in scenes]) if len(scenes) > 1 else scenes[0].agents.states
+    all_valid = np.concatenate([s.agents.valid for s in scenes]) if len(scenes) > 1 else scenes[0].agents.valid
+    types = np.concatenate([s.agents.types for s in scenes]) if len(scenes) > 1 else scenes[0].agents.types
+    num_agents = int(agent_offsets[-1])
     corners = box_corners(
         states[..., AgentIndex.X : AgentIndex.Y + 1],
         states[..., AgentIndex.HEADING],
@@ -207,26 +261,20 @@ def build_obstacles(inputs: SceneInputs, config: ScorerConfig) -> Obstacles:
         states[..., AgentIndex.WIDTH],
     )  # [A, T, 4, 2]
     # 1. LogReplayTrafficAgents.simulate_environment: drop every object whose t = 0 box intersects the ego box.
-    ego0 = initial_ego_polygon(inputs)
-    valid0 = agents.valid[:, 0] if num_frames else np.zeros(agents.num_agents, dtype=bool)
-    boxes0 = np.full(agents.num_agents, None, dtype=object)
+    initial = np.stack([s.initial_state for s in scenes])
+    ego0 = polygons_from_corners(ego_coords(initial[:, None], scenes[0].vehicle)[:, 0])  # [S]
+    valid0 = all_valid[:, 0] if num_frames else np.zeros(num_agents, dtype=bool)
+    overlap0 = np.zeros(num_agents, dtype=bool)
     if valid0.any():
-        boxes0[valid0] = polygons_from_corners(corners[valid0, 0])
-    overlap0 = np.zeros(agents.num_agents, dtype=bool)
-    if valid0.any():
-        overlap0[valid0] = shapely.intersects(boxes0[valid0], ego0)
+        overlap0[valid0] = shapely.intersects(polygons_from_corners(corners[valid0, 0]), ego0[agent_scene[valid0]])
     keep = np.flatnonzero(~overlap0)
-    valid = agents.valid[keep]
+    valid = all_valid[keep]
     # 2. First occurrence per token (PDMObservation.update_detections_tracks keeps the first frame's object).
     first = np.argmax(valid, axis=1) if keep.size else np.zeros(0, dtype=np.int64)
     first_states = states[keep, first] if keep.size else np.zeros((0, states.shape[-1]))
     first_speed = np.hypot(first_states[:, AgentIndex.VELOCITY_X], first_states[:, AgentIndex.VELOCITY_Y])
-    types = agents.types[keep]
-    is_agent_type = np.isin(types, config.agent_types)
-    is_moving_class = np.isin(
-        types, AGENT_TYPES
-    )  # nuPlan ``Agent`` instances; static objects count as stopped
-    is_stopped = ~is_moving_class | (first_speed <= config.collision_stopped_speed_mps)
+    kept_types = types[keep]
+    is_moving_class = np.isin(kept_types, AGENT_TYPES)  # nuPlan ``Agent`` instances; static objects count as stopped
     kept_corners = corners[keep]
     polys = np.full((keep.size, num_frames), None, dtype=object)
     centroids = np.full((keep.size, num_frames, 2), np.nan)
@@ -236,15 +284,47 @@ def build_obstacles(inputs: SceneInputs, config: ScorerConfig) -> Obstacles:
         repeat[:, 1:] = valid[:, 1:] & valid[:, :-1] & (kept_corners[:, 1:] == kept_corners[:, :-1]).all(axis=(-2, -1))
         new = valid & ~repeat
         polys[new] = polygons_from_corners(kept_corners[new])
-        centroids[new] = shapely.get_coordinates(shapely.centroid(polys[new]))
+        centroids[new] = box_centroids(kept_corners[new])
         if repeat.any():
             source = np.maximum.accumulate(np.where(new, np.arange(num_frames), 0), axis=1)
             rows, cols = np.nonzero(repeat)
             polys[rows, cols] = polys[rows, source[rows, cols]]
             centroids[rows, cols] = centroids[rows, source[rows, cols]]
+        _prepared(polys[new])
     bounds = np.full((keep.size, num_frames, 4), np.nan)
     bounds[valid] = bounds_of_points(kept_corners[valid])
-    # 3. Red lights: RED connectors among the route's red-light lanes, the connector polygon, ``red_light_<id>``.
+    max_k = max(config.ttc_future_frames)
+    if num_frames > max_k:
+        window_bounds = np.concatenate(  # [K, T - k, 4]
+            [
+                sliding_window_reduce(bounds[:, :, :2], max_k + 1, np.fmin),
+                sliding_window_reduce(bounds[:, :, 2:], max_k + 1, np.fmax),
+            ],
+            axis=-1,
+        )
+    else:
+        window_bounds = np.zeros((keep.size, 0, 4))
+    agent_start = agent_offsets[agent_scene[keep]]
+    return _AgentObstacles(
+        scene=agent_scene[keep],
+        keep=keep - agent_start,
+        is_agent_type=np.isin(kept_types, config.agent_types),
+        is_stopped=~is_moving_class | (first_speed <= config.collision_stopped_speed_mps),
+        valid=valid,
+        polygons=polys,
+        bounds=bounds,
+        centroids=centroids,
+        corners=np.where(valid[..., None, None], kept_corners, np.nan),
+        window_bounds=window_bounds,
+        removed=overlap0,
+        agent_offsets=agent_offsets,
+    )
+
+
+def _scene_obstacles(inputs: SceneInputs, config: ScorerConfig, agents: _AgentObstacles, g: int) -> Obstacles:
+    """The ``Obstacles`` of scene ``g`` of ``agents``' group: its kept agents plus red on-route connectors (step
+    3)."""
+    num_frames = int(inputs.agents.time_us.shape[0])
     tl = inputs.traffic_lights
     route_ids = set(inputs.route.red_light_lanes.tolist())  # NavSim: the uncorrected route's lanes
     red = tl.status == int(TrafficLightStatus.RED)
@@ -266,7 +346,7 @@ def build_obstacles(inputs: SceneInputs, config: ScorerConfig) -> Obstacles:
                 f"red on-route connector {cid!r} not in the map",
                 inputs.token,
             )
-        if tl.time_us.shape[0] != num_frames or not np.array_equal(tl.time_us, agents.time_us):
+        if tl.time_us.shape[0] != num_frames or not np.array_equal(tl.time_us, inputs.agents.time_us):
             raise InputError(
                 "traffic_lights.time_us", "must match agents.time_us frame for frame", inputs.token
             )
@@ -274,40 +354,27 @@ def build_obstacles(inputs: SceneInputs, config: ScorerConfig) -> Obstacles:
         rl_present[row] = red[k]
         rl_polys[row, red[k]] = poly
         rl_bounds[row, red[k]] = np.asarray(shapely.bounds(poly))
+    _prepared(rl_polys.reshape(-1))
     rl_tokens = [f"{config.red_light_token_prefix}_{tl.lane_connector_ids[k]}" for k in lit]
     n_rl = len(lit)
-    max_k = max(config.ttc_future_frames)
-    if num_frames > max_k:
-        windows = np.lib.stride_tricks.sliding_window_view(bounds, max_k + 1, axis=1)  # [A, T - k, 4, k + 1]
-        with np.errstate(invalid="ignore"):
-            window_bounds = np.concatenate(
-                [np.fmin.reduce(windows[:, :, :2], axis=-1), np.fmax.reduce(windows[:, :, 2:], axis=-1)],
-                axis=-1,
-            )
-    else:
-        window_bounds = np.zeros((keep.size, 0, 4))
-    all_polys = np.concatenate([polys, rl_polys], axis=0)
-    _prepared(all_polys.reshape(-1))
+    rows = agents.scene_rows(g)
+    num_kept = rows.stop - rows.start
+
+    def both(agent_part: np.ndarray, light_part: np.ndarray) -> np.ndarray:
+        return np.concatenate([agent_part[rows], light_part], axis=0)
+
     return Obstacles(
-        tokens=str_array(list(agents.tokens[keep].tolist()) + rl_tokens),
-        is_red_light=np.concatenate([np.zeros(keep.size, dtype=bool), np.ones(n_rl, dtype=bool)]),
-        is_agent_type=np.concatenate([is_agent_type, np.zeros(n_rl, dtype=bool)]),
-        is_stopped=np.concatenate([is_stopped, np.ones(n_rl, dtype=bool)]),
-        present=np.concatenate([valid, rl_present], axis=0),
-        polygons=all_polys,
-        bounds=np.concatenate([bounds, rl_bounds], axis=0),
-        centroids=np.concatenate([centroids, np.full((n_rl, num_frames, 2), np.nan)], axis=0),
-        corners=np.concatenate(
-            [
-                np.where(valid[..., None, None], corners[keep], np.nan),
-                np.full((n_rl, num_frames, 4, 2), np.nan),
-            ],
-            axis=0,
-        ),
-        removed_tokens=agents.tokens[overlap0],
-        ttc_window_bounds=np.concatenate(
-            [window_bounds, np.full((n_rl,) + window_bounds.shape[1:], np.nan)], axis=0
-        ),
+        tokens=str_array(list(inputs.agents.tokens[agents.keep[rows]].tolist()) + rl_tokens),
+        is_red_light=np.concatenate([np.zeros(num_kept, dtype=bool), np.ones(n_rl, dtype=bool)]),
+        is_agent_type=both(agents.is_agent_type, np.zeros(n_rl, dtype=bool)),
+        is_stopped=both(agents.is_stopped, np.ones(n_rl, dtype=bool)),
+        present=both(agents.valid, rl_present),
+        polygons=both(agents.polygons, rl_polys),
+        bounds=both(agents.bounds, rl_bounds),
+        centroids=both(agents.centroids, np.full((n_rl, num_frames, 2), np.nan)),
+        corners=both(agents.corners, np.full((n_rl, num_frames, 4, 2), np.nan)),
+        removed_tokens=inputs.agents.tokens[agents.removed[agents.agent_offsets[g] : agents.agent_offsets[g + 1]]],
+        ttc_window_bounds=both(agents.window_bounds, np.full((n_rl,) + agents.window_bounds.shape[1:], np.nan)),
     )
 
 
@@ -385,22 +452,44 @@ def prepare_scene(
 ) -> PreparedScene:
     """Build the per-scene structures once (obstacles per frame, drivable map, centerline, history padding);
     ``drivable_polygons`` as in ``build_drivable_map``."""
-    centerline_xy = np.ascontiguousarray(inputs.route.centerline[:, :2], dtype=np.float64)
-    line = shapely.linestrings(centerline_xy)
-    shapely.prepare(line)
+    return prepare_scenes([inputs], config, with_history, [drivable_polygons])[0]
+
+
+def prepare_scenes(
+    scenes: Sequence[SceneInputs],
+    config: ScorerConfig = DEFAULT_CONFIG,
+    with_history: bool = True,
+    drivable_polygons: Sequence[ObjectArray | None] | None = None,
+) -> list[PreparedScene]:
+    """``prepare_scene`` of every scene (``drivable_polygons``: one entry or None per scene); the obstacles and the
+    lane-keeping bands of all scenes come from one pass each."""
+    if drivable_polygons is None:
+        drivable_polygons = [None] * len(scenes)
+    if len(drivable_polygons) != len(scenes):
+        raise ValueError(f"{len(drivable_polygons)} drivable polygon arrays for {len(scenes)} scenes")
+    if not scenes:
+        return []
+    centerlines = [np.ascontiguousarray(s.route.centerline[:, :2], dtype=np.float64) for s in scenes]
+    lengths = np.array([xy.shape[0] for xy in centerlines], dtype=np.int64)
+    lines = shapely.linestrings(np.concatenate(centerlines), indices=np.repeat(np.arange(len(scenes)), lengths))
     limit = config.lane_keeping_deviation_limit_m
-    inner = shapely.buffer(line, max(limit - _LANE_KEEPING_BAND_MARGIN_M, 0.0), quad_segs=16)
-    outer = shapely.buffer(line, limit + _LANE_KEEPING_BAND_MARGIN_M, quad_segs=16)
+    inner = shapely.buffer(lines, max(limit - _LANE_KEEPING_BAND_MARGIN_M, 0.0), quad_segs=16)
+    outer = shapely.buffer(lines, limit + _LANE_KEEPING_BAND_MARGIN_M, quad_segs=16)
+    shapely.prepare(lines)
     shapely.prepare(inner)
     shapely.prepare(outer)
-    return PreparedScene(
-        token=inputs.token,
-        vehicle=inputs.vehicle,
-        num_frames=int(inputs.agents.time_us.shape[0]),
-        obstacles=build_obstacles(inputs, config),
-        drivable_map=build_drivable_map(inputs, drivable_polygons),
-        centerline_xy=centerline_xy,
-        centerline=line,
-        lane_keeping_band=(inner, outer),
-        history_states=history_padding(inputs, config) if with_history else None,
-    )
+    obstacles = build_obstacles_many(scenes, config)
+    return [
+        PreparedScene(
+            token=inputs.token,
+            vehicle=inputs.vehicle,
+            num_frames=int(inputs.agents.time_us.shape[0]),
+            obstacles=obstacles[k],
+            drivable_map=build_drivable_map(inputs, drivable_polygons[k]),
+            centerline_xy=centerlines[k],
+            centerline=lines[k],
+            lane_keeping_band=(inner[k], outer[k]),
+            history_states=history_padding(inputs, config) if with_history else None,
+        )
+        for k, inputs in enumerate(scenes)
+    ]

@@ -31,7 +31,7 @@ from eval.pdm.closed.proposals import (
     unroll_proposals,
 )
 from eval.pdm.closed.route import RouteBlocks, correct_route, load_route
-from eval.pdm.closed.scoring import score_proposals
+from eval.pdm.closed.scoring import score_scenes, scoring_inputs
 from eval.pdm.geometry import ego_coords
 from eval.pdm.idm import target_velocities
 from eval.pdm.inputs import (
@@ -186,9 +186,9 @@ def _plan_batch(setups: list[_Setup], config: ClosedConfig, simulator_config: Si
     unroll_proposals(batch)
     simulated = _simulate(setups, batch, config, simulator_config)
     per_scene = [simulated[batch.row_offset[k] : batch.row_offset[k + 1]].copy() for k in range(len(setups))]
-    scores = [score_proposals(s.inputs, states, s.proposals.observation, s.centerline, s.route, s.lane_map,
-                              s.drivable, config, drivable_polygons=s.drivable_polygons)
-              for s, states in zip(setups, per_scene)]
+    scenes = [scoring_inputs(s.inputs, s.proposals.observation, s.centerline, s.route, s.lane_map, s.drivable,
+                             config) for s in setups]
+    scores = score_scenes(scenes, per_scene, [s.drivable_polygons for s in setups])
     chosen = [select_proposal(result.pdm_score[:, -1]) for result in scores]
     extend_chosen_rows(batch, np.array(chosen, dtype=np.int64))
     return [_closed_plan(s, batch.unrolled(k), per_scene[k], scores[k], chosen[k], config)

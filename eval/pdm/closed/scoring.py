@@ -11,6 +11,7 @@ forecast becomes 41 agent frames and the red lights a constant status, and ``eva
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -35,7 +36,7 @@ from eval.pdm.inputs import (
     str_array,
 )
 from eval.pdm.metrics.scorer import ScoreResult, score_states
-from eval.pdm.prepared import prepare_scene
+from eval.pdm.prepared import prepare_scenes
 
 #: Non-drivable layer under which red-light connector polygons outside the drivable box are handed to the scorer.
 _RED_LIGHT_LAYER = "TRAFFIC_LIGHT"
@@ -127,9 +128,23 @@ def score_proposals(
     """Score ``simulated: [P, 41, 11]`` in one batch (EP normalised over the P proposals) -> ``[P, 1]`` results;
     ``drivable_polygons: [M]`` the planner's shapely polygons of ``drivable`` (built again when None)."""
     scene = scoring_inputs(inputs, observation, centerline, route, lane_map, drivable, config)
-    prepared = prepare_scene(scene, scorer_config, with_history=False, drivable_polygons=drivable_polygons)
+    return score_scenes([scene], [simulated], [drivable_polygons], scorer_config)[0]
+
+
+def score_scenes(
+    scenes: Sequence[SceneInputs],
+    simulated: Sequence[FloatArray],
+    drivable_polygons: Sequence[np.ndarray | None],
+    scorer_config: ScorerConfig = DEFAULT_CONFIG,
+) -> list[ScoreResult]:
+    """``score_proposals`` of several scenes from their ``scoring_inputs``: the scenes are prepared together
+    (``prepare_scenes``), then each scene's proposals are scored as one NavSim batch."""
+    prepared = prepare_scenes(scenes, scorer_config, with_history=False, drivable_polygons=drivable_polygons)
     # The planner only ranks its proposals: no map-object causes (NavSim's scorer has none either).
-    return score_states(prepared, simulated, scorer_config, (4.0,), pairwise=False, map_causes=False)
+    return [
+        score_states(p, states, scorer_config, (4.0,), pairwise=False, map_causes=False)
+        for p, states in zip(prepared, simulated)
+    ]
 
 
-__all__ = ["forecast_tracks", "score_proposals", "scoring_inputs"]
+__all__ = ["forecast_tracks", "score_proposals", "score_scenes", "scoring_inputs"]
