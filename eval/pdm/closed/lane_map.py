@@ -112,10 +112,10 @@ def build_lane_map(inputs: SceneInputs) -> LaneMap:
     succ = succ[order]
     lane_outgoing = _groups(succ[:, 0], succ[:, 1], n)
     # Block edges from the lane edges (nuPlan: connectors whose from / to block is this one, in table order).
-    block_edges = np.unique(np.stack([lane_block[succ[:, 0]], lane_block[succ[:, 1]]], axis=1), axis=0) \
-        if succ.size else np.zeros((0, 2), dtype=np.int64)
-    block_edges = block_edges[block_edges[:, 0] != block_edges[:, 1]]
     nb = block_ids.shape[0]
+    edge_keys = np.unique(lane_block[succ[:, 0]] * nb + lane_block[succ[:, 1]])  # (from, to) rows, sorted
+    block_edges = np.stack([edge_keys // nb, edge_keys % nb], axis=1).astype(np.int64)
+    block_edges = block_edges[block_edges[:, 0] != block_edges[:, 1]]
     block_outgoing = _groups(block_edges[:, 0], block_edges[:, 1], nb)  # unique rows: sorted by (from, to)
     by_target = np.lexsort((block_edges[:, 0], block_edges[:, 1]))
     block_incoming = _groups(block_edges[by_target, 1], block_edges[by_target, 0], nb)
