@@ -103,6 +103,9 @@ def _compare(args: argparse.Namespace) -> None:
         if "this tree batch" in cpu:
             print(f"round {round_idx + 1}  this tree plan_many / baseline one scene per call (CPU): "
                   f"{cpu['this tree batch'] / cpu['baseline']:.2f}")
+        if "this tree batch" in cpu and "baseline batch" in cpu:
+            print(f"round {round_idx + 1}  this tree plan_many / baseline plan_many (CPU): "
+                  f"{cpu['this tree batch'] / cpu['baseline batch']:.2f}")
 
 
 def _scorer_call(inputs, closed):

@@ -280,7 +280,8 @@ class _Rows:
     ``scene: [R]``, ``lateral: [R]`` global path index, ``targets_mps: [R]``, the rows' padded path arrays
     ``progress_m: [R, V]`` / ``last: [R]`` (vertex count - 1) / ``length_m: [R]``, the flattened ``[R * V]`` path
     arrays ``progress_flat``, ``unwrapped_flat`` (poses, heading unwrapped) and ``slope_flat`` (the rows' segment
-    slopes, ``ProposalBatch.slope``) with ``flat_offset: [R]`` each row's start in them, and ``arange: [R]``."""
+    slopes, ``ProposalBatch.slope``) with ``flat_offset: [R]`` each row's start in them, and ``arange: [R]``;
+    ``progress_keys: [R * V]`` complex (row + i progress): one sorted array for the vertex search of every row."""
 
     rows: IntArray
     scene: IntArray
@@ -294,6 +295,16 @@ class _Rows:
     unwrapped_flat: FloatArray
     flat_offset: IntArray
     slope_flat: FloatArray
+    progress_keys: np.ndarray
+
+
+def _row_keys(row: IntArray, value: FloatArray) -> np.ndarray:
+    """Complex keys ``row + i value`` (built part by part: no arithmetic on infinite values). numpy orders
+    complex numbers by real part, then imaginary part, so the keys of rows with sorted values are sorted."""
+    keys = np.empty(np.broadcast_shapes(np.shape(row), np.shape(value)), dtype=np.complex128)
+    keys.real = row
+    keys.imag = value
+    return keys
 
 
 def _rows(b: ProposalBatch, rows: IntArray) -> _Rows:
@@ -304,7 +315,7 @@ def _rows(b: ProposalBatch, rows: IntArray) -> _Rows:
     return _Rows(rows, b.row_scene[rows], lateral, b.row_targets_mps[rows], progress, b.stack.count[lateral] - 1,
                  b.stack.length_m[lateral], np.arange(num_r), progress.reshape(-1),
                  b.stack.unwrapped[lateral].reshape(-1, 3), np.arange(num_r) * num_v,
-                 b.slope[lateral].reshape(-1, 3))
+                 b.slope[lateral].reshape(-1, 3), _row_keys(np.arange(num_r)[:, None], progress).reshape(-1))
 
 
 def _navsim_first(scene: SceneProposals, lateral: int, m: int, tied_cols: IntArray, node_capacity: int) -> int:
@@ -405,11 +416,13 @@ def _interpolate_rows(r: _Rows, distances_m: FloatArray, min_distance_m: float) 
     arithmetic: the insertion index is the count of vertices with smaller progress, the slope ``interp1d``'s; the
     rows' path arrays are gathered once per unrolling)."""
     batch = distances_m.ndim == 2
-    length, last, offset = (r.length_m[:, None], r.last[:, None], r.flat_offset[:, None]) if batch else (
-        r.length_m, r.last, r.flat_offset)
-    progress = r.progress_m[:, None, :] if batch else r.progress_m
+    length, last, offset, row = (r.length_m[:, None], r.last[:, None], r.flat_offset[:, None], r.arange[:, None]) \
+        if batch else (r.length_m, r.last, r.flat_offset, r.arange)
     clipped = np.minimum(np.maximum(distances_m, min_distance_m), length)
-    hi = np.minimum(np.maximum((progress < clipped[..., None]).sum(axis=-1), 1), last) + offset
+    # Vertices of the row's path with smaller progress: a left search in the row's part of the sorted keys (NaN
+    # distances give NaN poses either way, set to 0 below).
+    below = np.searchsorted(r.progress_keys, _row_keys(row, clipped), side="left") - offset
+    hi = np.minimum(np.maximum(below, 1), last) + offset
     lo = hi - 1
     x_lo = r.progress_flat[lo]
     out = r.slope_flat[lo] * (clipped - x_lo)[..., None] + r.unwrapped_flat[lo]
