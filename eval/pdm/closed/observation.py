@@ -15,7 +15,7 @@ import shapely
 
 from eval.pdm.closed.config import ClosedConfig
 from eval.pdm.frames import normalize_angle
-from eval.pdm.geometry import box_corners, ego_coords, polygons_from_corners
+from eval.pdm.geometry import box_centroids, box_corners, ego_coords, polygons_from_corners
 from eval.pdm.inputs import (
     AGENT_TYPES,
     AgentIndex,
@@ -38,8 +38,9 @@ class Observation:
     ``agent_rows: [O]`` rows of ``inputs.agents``; ``tokens: [O + L]`` (objects, then ``red_light_<id>``);
     ``is_dynamic: [O]``; ``corners0: [O, 4, 2]`` box corners at t = 0 (FL, RL, RR, FR); ``dxy: [O, 2]`` forecast
     velocity [m/s] (0 for static objects); ``red_light_ids: [L]`` connector ids; ``red_light_polygons: [L]``;
-    ``polygons: [S, O + L]`` per occupancy map; ``collided: [O + L] bool`` overlapped at t = 0 (red lights only when
-    the ego is fully inside); ``map_times_s: [S]``.
+    ``polygons: [S, O + L]`` per occupancy map (an object that does not move has one polygon for every map);
+    ``centroids: [S, O, 2]`` the objects' box centroids per map [m] (GEOS's arithmetic); ``collided: [O + L]
+    bool`` overlapped at t = 0 (red lights only when the ego is fully inside); ``map_times_s: [S]``.
     """
 
     agent_rows: IntArray
@@ -53,6 +54,7 @@ class Observation:
     red_light_ids: StrArray
     red_light_polygons: ObjectArray
     polygons: ObjectArray
+    centroids: FloatArray
     collided: BoolArray
     map_times_s: FloatArray
     sample_res: int
@@ -132,9 +134,16 @@ def build_observation(
     times = samples * config.interval_s
     num_l = red_ids.shape[0]
     polys = np.empty((samples.size, rows.size + num_l), dtype=object)
-    if rows.size:  # every map's boxes in one call: corners0 + t * dxy per map (t a float64 scalar per map)
-        moved = corners0[None] + (times[:, None, None] * dxy[None])[:, :, None, :]  # [S, O, 4, 2]
-        polys[:, : rows.size] = polygons_from_corners(moved.reshape(-1, 4, 2)).reshape(samples.size, rows.size)
+    # Every map's boxes: corners0 + t * dxy per map (t a float64 scalar per map); an object with dxy = 0 has the
+    # same box in every map, made once.
+    moved = corners0[None] + (times[:, None, None] * dxy[None])[:, :, None, :]  # [S, O, 4, 2]
+    still = (dxy == 0.0).all(axis=1)
+    if still.any():
+        polys[:, np.flatnonzero(still)] = polygons_from_corners(moved[0, still])[None]
+    if (~still).any():
+        polys[:, np.flatnonzero(~still)] = polygons_from_corners(moved[:, ~still].reshape(-1, 4, 2)).reshape(
+            samples.size, int((~still).sum()))
+    centroids = box_centroids(moved.reshape(-1, 4, 2)).reshape(samples.size, rows.size, 2)
     polys[:, rows.size :] = red_polygons
     # 3. Collided: intersects the ego footprint at t = 0 (red lights: the ego fully inside).
     ego_poly = polygons_from_corners(ego[None])[0]
@@ -157,6 +166,7 @@ def build_observation(
         red_light_ids=red_ids,
         red_light_polygons=red_polygons,
         polygons=polys,
+        centroids=centroids,
         collided=collided,
         map_times_s=times.astype(np.float64),
         sample_res=config.observation_sample_res,

@@ -92,7 +92,14 @@ def corridor_table(paths: tuple[Path, ...], corridors: tuple[object, ...], obser
     pairs = pairs[:, ~obs.collided[pairs[1] % num_cols]]
     union = np.unique(pairs[1])  # flat indices, map-major then column
     progress = np.full((num_l, union.size), -np.inf)
-    centroids = shapely.get_coordinates(shapely.centroid(flat[union])) if union.size else np.zeros((0, 2))
+    # Box centroids from the observation (GEOS's arithmetic, bit for bit); red lights' lane polygons by GEOS.
+    num_objects = obs.centroids.shape[1]
+    union_map, union_col = union // num_cols, union % num_cols
+    centroids = np.zeros((union.size, 2))
+    is_box = union_col < num_objects
+    centroids[is_box] = obs.centroids[union_map[is_box], union_col[is_box]]
+    if not is_box.all():
+        centroids[~is_box] = shapely.get_coordinates(shapely.centroid(flat[union[~is_box]]))
     for lateral, path in enumerate(paths):
         mine = np.isin(union, pairs[1, pairs[0] == lateral])
         if mine.any():

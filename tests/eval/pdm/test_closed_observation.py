@@ -8,6 +8,7 @@ backwards (|heading - atan2(vy, vx)| >= pi / 2); static objects do not move. Occ
 import dataclasses
 
 import numpy as np
+import shapely
 
 from eval.pdm.closed.config import ClosedConfig
 from eval.pdm.closed.observation import build_observation, forecast_velocity
@@ -57,8 +58,12 @@ def test_observation_orders_static_then_vehicles_nearest_first_and_drops_far_obj
     # obj0 moves 5 m/s along its heading: map 1 (t = 0.2 s) shifts its box by 1 m.
     shift = np.asarray(obs.polygons[1, 2].centroid.coords[0]) - np.asarray(obs.polygons[0, 2].centroid.coords[0])
     np.testing.assert_allclose(shift, 1.0 * c, atol=1e-9)
-    # The cone is static.
-    assert obs.polygons[25, 0].equals(obs.polygons[0, 0])
+    # The cone and the stopped vehicle do not move: one polygon serves every map; obj0 gets one per map.
+    assert all(obs.polygons[m, 0] is obs.polygons[0, 0] for m in range(26))
+    assert all(obs.polygons[m, 1] is obs.polygons[0, 1] for m in range(26))
+    assert len({id(p) for p in obs.polygons[:, 2]}) == 26
+    # The stored centroids are GEOS's, bit for bit.
+    assert np.array_equal(obs.centroids, shapely.get_coordinates(shapely.centroid(obs.polygons)).reshape(26, 3, 2))
     assert not obs.collided.any()
 
 

@@ -39,7 +39,8 @@ def _empty_observation():
         agent_rows=np.zeros(0, dtype=np.int64), tokens=np.zeros(0, dtype="<U1"), is_dynamic=e.astype(bool),
         is_agent_class=e.astype(bool), corners0=np.zeros((0, 4, 2)), dxy=np.zeros((0, 2)), speed_mps=e,
         headings=e, red_light_ids=np.zeros(0, dtype="<U1"), red_light_polygons=o,
-        polygons=np.zeros((26, 0), dtype=object), collided=e.astype(bool), map_times_s=np.arange(26) * 0.2,
+        polygons=np.zeros((26, 0), dtype=object), centroids=np.zeros((26, 0, 2)), collided=e.astype(bool),
+        map_times_s=np.arange(26) * 0.2,
         sample_res=2,
     )
 
