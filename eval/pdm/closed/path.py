@@ -6,6 +6,7 @@ Sources: ``pdm_planner/utils/pdm_path.py`` (``PDMPath``), ``utils/pdm_geometry_u
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -105,35 +106,75 @@ def project(path: Path, points: FloatArray) -> FloatArray:
 
     From a few points on, GEOS ``LengthIndexOfPoint`` is computed in numpy with the same arithmetic on the segments
     that can be nearest (distance to the nearest vertex bounds the answer from above; a segment whose nearer end is
-    farther than that plus half its length cannot be nearer). Same results as shapely, bit for bit.
+    farther than that plus half its length cannot be nearer; ``project_many``). Same results as shapely, bit for bit.
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if pts.shape[0] >= _NUMPY_PROJECT_MIN_POINTS:  # repeated points (static objects in every map) projected once
-        order = np.lexsort((pts[:, 1], pts[:, 0]))
-        ordered = pts[order]
-        first = np.ones(pts.shape[0], dtype=bool)
-        first[1:] = (ordered[1:, 0] != ordered[:-1, 0]) | (ordered[1:, 1] != ordered[:-1, 1])
-        if not first.all():
-            inverse = np.empty(pts.shape[0], dtype=np.int64)
-            inverse[order] = np.cumsum(first) - 1
-            return _project_distinct(path, ordered[first])[inverse]
-    return _project_distinct(path, pts)
-
-
-def _project_distinct(path: Path, pts: FloatArray) -> FloatArray:
-    """``project`` of ``pts: [K, 2]``: GEOS for a few points, else the pruned numpy kernel -> [K] [m]."""
-    xy = path.poses[:, :2]
-    if pts.shape[0] < _NUMPY_PROJECT_MIN_POINTS or xy.shape[0] < 2:
+    if pts.shape[0] < _NUMPY_PROJECT_MIN_POINTS or path.poses.shape[0] < 2:
         return np.asarray(shapely.line_locate_point(path.line, shapely.points(pts)), dtype=np.float64)
-    # 1. Candidate (point, segment) pairs.
-    gx = pts[:, 0, None] - xy[None, :, 0]
-    gy = pts[:, 1, None] - xy[None, :, 1]
-    vertex_dist = np.sqrt(gx * gx + gy * gy)  # [K, V]
-    upper = vertex_dist.min(axis=1) + _PROJECT_MARGIN_M
-    seg_len = np.diff(path.progress_m)  # only for the bound; the kernel uses GEOS's own segment length
-    lower = np.minimum(vertex_dist[:, :-1], vertex_dist[:, 1:]) - seg_len / 2.0
-    point_idx, seg_idx = np.nonzero(lower <= upper[:, None])  # row-major: segments ascending per point
-    # 2. GEOS's point-to-segment distance and measure on the candidates.
+    return project_many([path], [pts])[0]
+
+
+def project_many(paths: Sequence[Path], points: Sequence[FloatArray]) -> list[FloatArray]:
+    """``project`` of ``points[g]: [K_g, 2]`` onto ``paths[g]`` for every ``g`` -> ``[K_g]`` each [m]: per path the
+    candidate segments (repeated points once), then GEOS's measure on the candidates of all paths in one pass
+    (``project``'s numpy kernel, so the same values as shapely, bit for bit). Paths of fewer than 2 vertices go to
+    ``project``."""
+    out: list[FloatArray | None] = [None] * len(paths)
+    groups, distinct, inverses, cand_point, cand_vertex = [], [], [], [], []
+    vertex_start = point_start = 0
+    for g, (path, pts) in enumerate(zip(paths, points)):
+        pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+        xy = path.poses[:, :2]
+        if pts.shape[0] == 0 or xy.shape[0] < 2:
+            out[g] = project(path, pts)
+            continue
+        unique, inverse = _distinct_points(pts)
+        # Candidate (point, segment) pairs: the nearest vertex bounds the distance from above; a segment whose
+        # nearer end is farther than that plus half its length cannot be nearer.
+        gx = unique[:, 0, None] - xy[None, :, 0]
+        gy = unique[:, 1, None] - xy[None, :, 1]
+        vertex_dist = np.sqrt(gx * gx + gy * gy)  # [K, V]
+        upper = vertex_dist.min(axis=1) + _PROJECT_MARGIN_M
+        seg_len = np.diff(path.progress_m)  # only for the bound; the kernel uses GEOS's own segment length
+        lower = np.minimum(vertex_dist[:, :-1], vertex_dist[:, 1:]) - seg_len / 2.0
+        point_idx, seg_idx = np.nonzero(lower <= upper[:, None])  # row-major: segments ascending per point
+        groups.append(g)
+        distinct.append(unique)
+        inverses.append(inverse + point_start)
+        cand_point.append(point_idx + point_start)
+        cand_vertex.append(seg_idx + vertex_start)
+        point_start += unique.shape[0]
+        vertex_start += xy.shape[0]
+    if not groups:
+        return out  # type: ignore[return-value]
+    xy = np.concatenate([paths[g].poses[:, :2] for g in groups])
+    progress = np.concatenate([paths[g].progress_m for g in groups])
+    measured = _segment_measure(xy, progress, np.concatenate(distinct), np.concatenate(cand_point),
+                                np.concatenate(cand_vertex))
+    for g, inverse in zip(groups, inverses):
+        out[g] = measured[inverse]
+    return out  # type: ignore[return-value]
+
+
+def _distinct_points(pts: FloatArray) -> tuple[FloatArray, IntArray]:
+    """``pts [K, 2]`` -> (distinct points [D, 2], ``inverse [K]`` with pts = distinct[inverse]); repeated points
+    (static objects in every occupancy map) are projected once."""
+    if pts.shape[0] < 2:
+        return pts, np.arange(pts.shape[0])
+    order = np.lexsort((pts[:, 1], pts[:, 0]))
+    ordered = pts[order]
+    first = np.ones(pts.shape[0], dtype=bool)
+    first[1:] = (ordered[1:, 0] != ordered[:-1, 0]) | (ordered[1:, 1] != ordered[:-1, 1])
+    inverse = np.empty(pts.shape[0], dtype=np.int64)
+    inverse[order] = np.cumsum(first) - 1
+    return ordered[first], inverse
+
+
+def _segment_measure(xy: FloatArray, progress: FloatArray, pts: FloatArray, point_idx: IntArray,
+                     seg_idx: IntArray) -> FloatArray:
+    """GEOS ``LengthIndexOfPoint`` over candidate (point, segment ``seg_idx -> seg_idx + 1`` of ``xy``) pairs,
+    point-major with segments ascending (every point has one): per point the measure [m] on its first segment of
+    minimal distance (GEOS keeps the first strictly smaller one) -> ``[N]``."""
     ax, ay = xy[seg_idx, 0], xy[seg_idx, 1]
     bx, by = xy[seg_idx + 1, 0], xy[seg_idx + 1, 1]
     px, py = pts[point_idx, 0], pts[point_idx, 1]
@@ -147,15 +188,14 @@ def _project_distinct(path: Path, pts: FloatArray) -> FloatArray:
     dist = np.where(r <= 0.0, np.sqrt(qx * qx + qy * qy),
                     np.where(r >= 1.0, np.sqrt(ex * ex + ey * ey), np.abs(s) * np.sqrt(len2)))
     dist = np.where((dx == 0.0) & (dy == 0.0), np.sqrt(qx * qx + qy * qy), dist)
-    # 3. Per point the first segment of minimal distance (GEOS keeps the first strictly smaller one).
-    starts = np.flatnonzero(np.diff(point_idx, prepend=-1))  # every point has a candidate (its nearest vertex's)
+    starts = np.flatnonzero(np.diff(point_idx, prepend=-1))
     best = np.minimum.reduceat(dist, starts)
     first = np.flatnonzero(dist == best[point_idx])
     first = first[np.diff(point_idx[first], prepend=-1) != 0]
     r_best = r[first]
     r_best = np.where((qx[first] == 0.0) & (qy[first] == 0.0), 0.0,
                       np.where((ex[first] == 0.0) & (ey[first] == 0.0), 1.0, r_best))
-    start = path.progress_m[seg_idx[first]]
+    start = progress[seg_idx[first]]
     length = np.sqrt(len2[first])
     return np.where(r_best <= 0.0, start, np.where(r_best <= 1.0, start + r_best * length, start + length))
 

@@ -20,14 +20,14 @@ from eval.pdm.closed.drivable import StartingLane, drivable_map, drivable_subset
 from eval.pdm.closed.graph_search import SearchResult, dijkstra_lanes
 from eval.pdm.closed.lane_map import LaneMap, build_lane_map
 from eval.pdm.closed.observation import Observation, build_observation, red_light_ids
-from eval.pdm.closed.path import make_path, offset_poses
+from eval.pdm.closed.path import Path, make_path, offset_poses
 from eval.pdm.closed.proposals import (
     ProposalBatch,
     SceneProposals,
     Unrolled,
     extend_chosen_rows,
     proposal_batch,
-    scene_proposals,
+    scene_proposals_many,
     unroll_proposals,
 )
 from eval.pdm.closed.route import RouteBlocks, correct_route, load_route
@@ -121,7 +121,11 @@ class _Setup:
     drivable: MapPolygons
     drivable_polygons: np.ndarray  # [M] shapely polygons of ``drivable`` (the lane map's)
     speed_limit_mps: float | None
-    proposals: SceneProposals
+    state: FloatArray  # [11] the checked initial state
+    paths: tuple[Path, ...]
+    targets_mps: FloatArray
+    observation: Observation
+    proposals: SceneProposals | None = None  # filled per batch (``scene_proposals_many``)
 
 
 def _setup(inputs: SceneInputs, config: ClosedConfig) -> _Setup:
@@ -163,9 +167,8 @@ def _setup(inputs: SceneInputs, config: ClosedConfig) -> _Setup:
     speed_limit = None if np.isnan(limit) else limit
     targets = target_velocities(speed_limit, np.asarray(config.idm.speed_limit_fractions),
                                 config.idm.fallback_target_velocity_mps)
-    proposals = scene_proposals(paths, state, targets, observation, vehicle, config)
     return _Setup(inputs, lane_map, raw_route, route, start, target_block, search, centerline,
-                  drivable_subset(inputs.map, dmap), dmap.polygons, speed_limit, proposals)
+                  drivable_subset(inputs.map, dmap), dmap.polygons, speed_limit, state, paths, targets, observation)
 
 
 def _simulate(setups: list[_Setup], batch: ProposalBatch, config: ClosedConfig,
@@ -180,13 +183,18 @@ def _simulate(setups: list[_Setup], batch: ProposalBatch, config: ClosedConfig,
 
 
 def _plan_batch(setups: list[_Setup], config: ClosedConfig, simulator_config: SimulatorConfig) -> list[ClosedPlan]:
-    """Steps 5-7 for scenes sharing one vehicle: one unrolling and one simulation over all their proposals, then
-    scoring per scene, ``argmax`` and one extension of every chosen proposal."""
-    batch = proposal_batch(tuple(s.proposals for s in setups), setups[0].inputs.vehicle, config)
+    """Steps 5-7 for scenes sharing one vehicle: the proposals' corridors and corridor tables, one unrolling and
+    one simulation over all their proposals, then scoring per scene, ``argmax`` and one extension of every chosen
+    proposal."""
+    vehicle = setups[0].inputs.vehicle
+    proposals = scene_proposals_many([(s.paths, s.state, s.targets_mps, s.observation) for s in setups], vehicle,
+                                     config)
+    setups = [dataclasses.replace(s, proposals=p) for s, p in zip(setups, proposals)]
+    batch = proposal_batch(tuple(proposals), vehicle, config)
     unroll_proposals(batch)
     simulated = _simulate(setups, batch, config, simulator_config)
     per_scene = [simulated[batch.row_offset[k] : batch.row_offset[k + 1]].copy() for k in range(len(setups))]
-    scenes = [scoring_inputs(s.inputs, s.proposals.observation, s.centerline, s.route, s.lane_map, s.drivable,
+    scenes = [scoring_inputs(s.inputs, s.observation, s.centerline, s.route, s.lane_map, s.drivable,
                              config) for s in setups]
     scores = score_scenes(scenes, per_scene, [s.drivable_polygons for s in setups])
     chosen = [select_proposal(result.pdm_score[:, -1]) for result in scores]
@@ -220,13 +228,13 @@ def _closed_plan(s: _Setup, unrolled: Unrolled, simulated: FloatArray, scores: S
         route_lane_ids=lane_map.lane_ids[s.route.lanes],
         red_light_lane_ids=lane_map.lane_ids[s.raw_route.lanes],
         drivable_map=s.drivable,
-        target_velocities_mps=s.proposals.targets_mps,
+        target_velocities_mps=s.targets_mps,
         unrolled=unrolled,
         simulated_states=simulated,
         scores=scores,
         chosen=chosen,
-        observation_tokens=s.proposals.observation.tokens,
-        collided_tokens=s.proposals.observation.collided_tokens,
+        observation_tokens=s.observation.tokens,
+        collided_tokens=s.observation.collided_tokens,
     )
 
 

@@ -14,6 +14,7 @@ cost of numpy and shapely once per step instead of once per scene and step.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +26,7 @@ from eval.pdm.closed.path import (
     Path,
     PathStack,
     interpolate_poses,
-    project,
+    project_many,
     stack_paths,
     substring,
 )
@@ -59,14 +60,6 @@ def proposal_indices(num_paths: int, num_policies: int) -> tuple[IntArray, IntAr
     return lateral.astype(np.int64), longitudinal.astype(np.int64)
 
 
-def driving_corridor(path: Path, start_m: float, max_target_mps: float, vehicle: VehicleParameters,
-                     config: ClosedConfig) -> object:
-    """``_get_driving_corridor``: the path from ``start_m`` over max target speed x 5 s, buffered by half the ego
-    width with square caps."""
-    end_m = start_m + abs(max_target_mps) * config.trajectory_num_poses * config.interval_s
-    return shapely.buffer(substring(path, start_m, end_m), vehicle.width_m / 2, cap_style="square")
-
-
 @dataclass(frozen=True)
 class CorridorTable:
     """Objects in the paths' corridors per occupancy map, found once per scene: ``cols[m]`` observation columns in
@@ -77,36 +70,54 @@ class CorridorTable:
     progress: tuple[FloatArray, ...]
 
 
-def corridor_table(paths: tuple[Path, ...], corridors: tuple[object, ...], observation: Observation,
-                   node_capacity: int) -> CorridorTable:
-    """One STRtree over every occupancy map's polygons, queried with the corridors; centroids projected per path."""
-    obs = observation
-    num_maps, num_cols = obs.polygons.shape
-    num_l = len(paths)
-    if num_cols == 0:
-        return CorridorTable(tuple(np.zeros(0, dtype=np.int64) for _ in range(num_maps)),
-                             tuple(np.zeros((num_l, 0)) for _ in range(num_maps)))
-    flat = obs.polygons.reshape(-1)
-    tree = shapely.STRtree(flat, node_capacity=node_capacity)
-    pairs = np.asarray(tree.query(np.asarray(corridors, dtype=object), predicate="intersects"), dtype=np.int64)
-    pairs = pairs[:, ~obs.collided[pairs[1] % num_cols]]
-    union = np.unique(pairs[1])  # flat indices, map-major then column
-    progress = np.full((num_l, union.size), -np.inf)
-    # Box centroids from the observation (GEOS's arithmetic, bit for bit); red lights' lane polygons by GEOS.
-    num_objects = obs.centroids.shape[1]
-    union_map, union_col = union // num_cols, union % num_cols
-    centroids = np.zeros((union.size, 2))
-    is_box = union_col < num_objects
-    centroids[is_box] = obs.centroids[union_map[is_box], union_col[is_box]]
-    if not is_box.all():
-        centroids[~is_box] = shapely.get_coordinates(shapely.centroid(flat[union[~is_box]]))
-    for lateral, path in enumerate(paths):
-        mine = np.isin(union, pairs[1, pairs[0] == lateral])
-        if mine.any():
-            progress[lateral, mine] = project(path, centroids[mine])
-    bounds = np.searchsorted(union // num_cols, np.arange(num_maps + 1))
-    spans = [slice(bounds[m], bounds[m + 1]) for m in range(num_maps)]
-    return CorridorTable(tuple(union[span] % num_cols for span in spans), tuple(progress[:, span] for span in spans))
+def corridor_tables(scenes: Sequence[tuple[tuple[Path, ...], tuple[object, ...], Observation]],
+                    node_capacity: int) -> list[CorridorTable]:
+    """The ``CorridorTable`` of every (paths, corridors, observation): per scene one STRtree over every occupancy
+    map's polygons, queried with the corridors; the centroids of all scenes projected on their paths in one
+    ``project_many`` call."""
+    found = []  # per scene: (union, in each path's corridor, centroids) or None without objects
+    groups: list[tuple[Path, FloatArray]] = []
+    for paths, corridors, obs in scenes:
+        num_maps, num_cols = obs.polygons.shape
+        if num_cols == 0:
+            found.append(None)
+            continue
+        flat = obs.polygons.reshape(-1)
+        tree = shapely.STRtree(flat, node_capacity=node_capacity)
+        pairs = np.asarray(tree.query(np.asarray(corridors, dtype=object), predicate="intersects"), dtype=np.int64)
+        pairs = pairs[:, ~obs.collided[pairs[1] % num_cols]]
+        union = np.unique(pairs[1])  # flat indices, map-major then column
+        # Box centroids from the observation (GEOS's arithmetic, bit for bit); red lights' lane polygons by GEOS.
+        num_objects = obs.centroids.shape[1]
+        union_map, union_col = union // num_cols, union % num_cols
+        centroids = np.zeros((union.size, 2))
+        is_box = union_col < num_objects
+        centroids[is_box] = obs.centroids[union_map[is_box], union_col[is_box]]
+        if not is_box.all():
+            centroids[~is_box] = shapely.get_coordinates(shapely.centroid(flat[union[~is_box]]))
+        mine = [np.isin(union, pairs[1, pairs[0] == lateral]) for lateral in range(len(paths))]
+        groups += [(path, centroids[m]) for path, m in zip(paths, mine)]
+        found.append((union, mine))
+    projected = iter(project_many([g[0] for g in groups], [g[1] for g in groups]))
+    tables = []
+    for (paths, _, obs), hit in zip(scenes, found):
+        num_maps, num_cols = obs.polygons.shape
+        num_l = len(paths)
+        if hit is None:
+            tables.append(CorridorTable(tuple(np.zeros(0, dtype=np.int64) for _ in range(num_maps)),
+                                        tuple(np.zeros((num_l, 0)) for _ in range(num_maps))))
+            continue
+        union, mine = hit
+        progress = np.full((num_l, union.size), -np.inf)
+        for lateral in range(num_l):
+            values = next(projected)
+            if values.size:
+                progress[lateral, mine[lateral]] = values
+        bounds = np.searchsorted(union // num_cols, np.arange(num_maps + 1))
+        spans = [slice(bounds[m], bounds[m + 1]) for m in range(num_maps)]
+        tables.append(CorridorTable(tuple(union[span] % num_cols for span in spans),
+                                    tuple(progress[:, span] for span in spans)))
+    return tables
 
 
 @dataclass(frozen=True)
@@ -140,16 +151,41 @@ def scene_proposals(
 ) -> SceneProposals:
     """The per-scene part of ``PDMGenerator.generate_proposals``: start projections, corridors (max target speed x
     5 s from the start), and the objects in them. ``initial_state: [11]`` rear axle; ``targets_mps: [K]``."""
-    targets = np.asarray(targets_mps, dtype=np.float64)
-    max_target = float(np.max(targets))
-    progress0 = np.array([float(project(path, initial_state[None, :2])[0]) for path in paths])
-    poses0 = np.stack([interpolate_poses(path, progress0[k : k + 1], config.path_min_distance_m)[0]
-                       for k, path in enumerate(paths)])
-    corridors = tuple(driving_corridor(path, float(progress0[k]), max_target, vehicle, config)
-                      for k, path in enumerate(paths))
-    table = corridor_table(tuple(paths), corridors, observation, config.strtree_node_capacity)
-    return SceneProposals(tuple(paths), corridors, table, observation, targets, progress0, poses0,
-                          float(initial_state[3]))
+    return scene_proposals_many([(paths, initial_state, targets_mps, observation)], vehicle, config)[0]
+
+
+def scene_proposals_many(
+    scenes: Sequence[tuple[tuple[Path, ...], FloatArray, FloatArray, Observation]],
+    vehicle: VehicleParameters,
+    config: ClosedConfig,
+) -> list[SceneProposals]:
+    """``scene_proposals`` of every (paths, initial state, target speeds, observation) with one vehicle: the start
+    projections, the corridor buffers and the centroid projections of all scenes each in one call."""
+    paths = [path for scene in scenes for path in scene[0]]
+    path_scene = np.repeat(np.arange(len(scenes)), [len(scene[0]) for scene in scenes])
+    rear = np.stack([np.asarray(scene[1], dtype=np.float64)[:2] for scene in scenes])[path_scene]
+    lines = np.array([path.line for path in paths] + [None], dtype=object)[:-1]
+    progress0 = np.asarray(shapely.line_locate_point(lines, shapely.points(rear)), dtype=np.float64)
+    targets = [np.asarray(scene[2], dtype=np.float64) for scene in scenes]
+    reach = np.array([abs(float(np.max(t))) for t in targets])[path_scene] * config.trajectory_num_poses \
+        * config.interval_s
+    # ``_get_driving_corridor``: the path from the start over max target speed x 5 s, buffered by half the ego width
+    # with square caps.
+    centerlines = [substring(path, float(progress0[k]), float(progress0[k] + reach[k])) for k, path in enumerate(paths)]
+    corridors = shapely.buffer(np.array(centerlines + [None], dtype=object)[:-1], vehicle.width_m / 2,
+                               cap_style="square")
+    offsets = np.concatenate([[0], np.cumsum([len(scene[0]) for scene in scenes])]).astype(np.int64)
+    per_scene = [tuple(corridors[offsets[k] : offsets[k + 1]]) for k in range(len(scenes))]
+    tables = corridor_tables([(scene[0], per_scene[k], scene[3]) for k, scene in enumerate(scenes)],
+                             config.strtree_node_capacity)
+    out = []
+    for k, (scene_paths, initial_state, _, observation) in enumerate(scenes):
+        start = progress0[offsets[k] : offsets[k + 1]]
+        poses0 = np.stack([interpolate_poses(path, start[j : j + 1], config.path_min_distance_m)[0]
+                           for j, path in enumerate(scene_paths)])
+        out.append(SceneProposals(tuple(scene_paths), per_scene[k], tables[k], observation, targets[k], start,
+                                  poses0, float(initial_state[3])))
+    return out
 
 
 @dataclass(frozen=True)

@@ -39,7 +39,7 @@ from eval.pdm.metrics.scorer import (
 )
 from eval.pdm.metrics.traffic_light import traffic_light_compliance
 from eval.pdm.metrics.ttc import time_to_collision, ttc_events
-from eval.pdm.prepared import PreparedScene, prepare_scene
+from eval.pdm.prepared import PreparedScene, prepare_scene, prepare_scenes
 
 __all__ = [
     "ALL_HORIZONS_S",
@@ -74,6 +74,7 @@ __all__ = [
     "oncoming_progress",
     "points_in_map",
     "prepare_scene",
+    "prepare_scenes",
     "raw_progress",
     "score_states",
     "time_to_collision",

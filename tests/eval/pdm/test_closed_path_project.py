@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import shapely
 
-from eval.pdm.closed.path import make_path, project
+from eval.pdm.closed.path import make_path, project, project_many
 
 
 def _geos(path_xy: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -54,3 +54,23 @@ def test_few_points_take_the_geos_path_with_the_same_answer() -> None:
     # (9, -1) lies past the end (10 m of path); (-1, 0) before the start.
     np.testing.assert_allclose(got, [3.2, 10.0, 0.0], atol=1e-12)
     np.testing.assert_array_equal(got, _geos(xy, points))
+
+
+def test_project_many_equals_geos_per_path_with_repeated_points_and_empty_groups() -> None:
+    rng = np.random.default_rng(11)
+    s = np.linspace(0.0, 80.0, 81)
+    base = np.column_stack([s, 5.0 * np.sin(s / 15.0)]) + [664_000.0, 3_996_000.0]
+    paths_xy = [base, base + [0.0, 1.0], base[::-1] - [0.0, 1.0], base[:2]]
+    paths = [make_path(_poses(xy)) for xy in paths_xy]
+    static = base[40] + [0.5, 2.0]
+    points = [
+        np.vstack([base[rng.integers(0, 81, 30)] + rng.normal(0.0, 4.0, (30, 2)), np.repeat(static[None], 26, 0)]),
+        np.zeros((0, 2)),  # an empty corridor
+        base[rng.integers(0, 81, 3)] + rng.normal(0.0, 2.0, (3, 2)),  # fewer than 16 points
+        base[:4] + [0.0, 3.0],
+    ]
+    got = project_many(paths, points)
+    for xy, pts, values in zip(paths_xy, points, got):
+        want = _geos(xy, pts)
+        assert values.shape == (len(pts),)
+        np.testing.assert_array_equal(values, want)
