@@ -19,7 +19,7 @@ from eval.pdm.closed.config import DEFAULT_CLOSED_CONFIG, ClosedConfig
 from eval.pdm.closed.drivable import StartingLane, drivable_map, drivable_subset, starting_lane
 from eval.pdm.closed.graph_search import SearchResult, dijkstra_lanes
 from eval.pdm.closed.lane_map import LaneMap, build_lane_map
-from eval.pdm.closed.observation import Observation, build_observation, red_light_ids
+from eval.pdm.closed.observation import Observation, build_observations, red_light_ids
 from eval.pdm.closed.path import Path, make_path, offset_poses
 from eval.pdm.closed.proposals import (
     ProposalBatch,
@@ -124,7 +124,9 @@ class _Setup:
     state: FloatArray  # [11] the checked initial state
     paths: tuple[Path, ...]
     targets_mps: FloatArray
-    observation: Observation
+    red_light_ids: StrArray  # the observation's red lights and their polygons
+    red_light_polygons: np.ndarray
+    observation: Observation | None = None  # filled per batch (``build_observations``)
     proposals: SceneProposals | None = None  # filled per batch (``scene_proposals_many``)
 
 
@@ -143,12 +145,11 @@ def _setup(inputs: SceneInputs, config: ClosedConfig) -> _Setup:
     # 2. Drivable map around the ego centre.
     center = ego_coords(state[None], vehicle)[0, 4]
     dmap = drivable_map(lane_map, center, config)
-    # 3. Observation: forecast objects and red on-route connectors.
+    # 3. The red on-route connectors of the observation (the forecast objects follow per batch).
     red_ids = red_light_ids(inputs, route_lane_ids)
     lane_pos = {str(t): k for k, t in enumerate(lane_map.lane_ids.tolist())}
     red_polys = np.array([lane_map.lane_polygon(lane_pos[c], "red light") for c in red_ids.tolist()] + [None],
                          dtype=object)[:-1]
-    observation = build_observation(inputs, red_ids, red_polys, config)
     # 4. Starting lane and the Dijkstra centreline over route lanes.
     start = starting_lane(lane_map, dmap, route.lanes, state, vehicle, config)
     blocks = route.blocks.tolist()
@@ -168,7 +169,8 @@ def _setup(inputs: SceneInputs, config: ClosedConfig) -> _Setup:
     targets = target_velocities(speed_limit, np.asarray(config.idm.speed_limit_fractions),
                                 config.idm.fallback_target_velocity_mps)
     return _Setup(inputs, lane_map, raw_route, route, start, target_block, search, centerline,
-                  drivable_subset(inputs.map, dmap), dmap.polygons, speed_limit, state, paths, targets, observation)
+                  drivable_subset(inputs.map, dmap), dmap.polygons, speed_limit, state, paths, targets, red_ids,
+                  red_polys)
 
 
 def _simulate(setups: list[_Setup], batch: ProposalBatch, config: ClosedConfig,
@@ -183,13 +185,14 @@ def _simulate(setups: list[_Setup], batch: ProposalBatch, config: ClosedConfig,
 
 
 def _plan_batch(setups: list[_Setup], config: ClosedConfig, simulator_config: SimulatorConfig) -> list[ClosedPlan]:
-    """Steps 5-7 for scenes sharing one vehicle: the proposals' corridors and corridor tables, one unrolling and
-    one simulation over all their proposals, then scoring per scene, ``argmax`` and one extension of every chosen
+    """Steps 5-7 for scenes sharing one vehicle: the observations, the proposals' corridors and corridor tables,
+    one unrolling and one simulation over all their proposals, then scoring per scene, ``argmax`` and one extension of every chosen
     proposal."""
     vehicle = setups[0].inputs.vehicle
-    proposals = scene_proposals_many([(s.paths, s.state, s.targets_mps, s.observation) for s in setups], vehicle,
-                                     config)
-    setups = [dataclasses.replace(s, proposals=p) for s, p in zip(setups, proposals)]
+    observations = build_observations([(s.inputs, s.red_light_ids, s.red_light_polygons) for s in setups], config)
+    proposals = scene_proposals_many([(s.paths, s.state, s.targets_mps, o) for s, o in zip(setups, observations)],
+                                     vehicle, config)
+    setups = [dataclasses.replace(s, observation=o, proposals=p) for s, o, p in zip(setups, observations, proposals)]
     batch = proposal_batch(tuple(proposals), vehicle, config)
     unroll_proposals(batch)
     simulated = _simulate(setups, batch, config, simulator_config)

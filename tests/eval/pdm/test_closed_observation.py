@@ -11,7 +11,7 @@ import numpy as np
 import shapely
 
 from eval.pdm.closed.config import ClosedConfig
-from eval.pdm.closed.observation import build_observation, forecast_velocity
+from eval.pdm.closed.observation import build_observation, build_observations, forecast_velocity
 from eval.pdm.inputs import AgentTracks, str_array
 from eval.pdm.testing import random_scene_inputs
 
@@ -73,3 +73,28 @@ def test_object_overlapping_the_ego_is_collided():
     objects = [("VEHICLE", ego[0], ego[1], ego[2], 0.0, 0.0)]
     obs = build_observation(_scene_with(objects), np.zeros(0, dtype="<U1"), np.zeros(0, dtype=object), ClosedConfig())
     assert obs.collided_tokens.tolist() == ["obj0"]
+
+
+def test_observations_built_together_equal_scene_by_scene():
+    scene = _scene_with([])
+    ego = scene.initial_state
+    heading = ego[2]
+    c = np.array([np.cos(heading), np.sin(heading)])
+    center = ego[:2] + 1.461 * c
+    first = _scene_with([("VEHICLE", *(center + 40 * c), heading, *(5 * c)), ("TRAFFIC_CONE", *(center + 9 * c), 0.0,
+                                                                              0.0, 0.0)])
+    empty = _scene_with([])
+    overlapping = _scene_with([("VEHICLE", ego[0], ego[1], ego[2], 1.0, 0.0)])
+    small = dataclasses.replace(first, vehicle=dataclasses.replace(first.vehicle, width_m=1.2, front_length_m=2.0))
+    none = (np.zeros(0, dtype="<U1"), np.zeros(0, dtype=object))
+    scenes = [(first, *none), (empty, *none), (overlapping, *none), (small, *none)]
+    together = build_observations(scenes, ClosedConfig())
+    for got, (inputs, ids, polys) in zip(together, scenes):
+        want = build_observation(inputs, ids, polys, ClosedConfig())
+        for name in ("agent_rows", "tokens", "is_dynamic", "is_agent_class", "corners0", "dxy", "speed_mps",
+                     "headings", "centroids", "collided", "map_times_s"):
+            assert np.array_equal(getattr(got, name), getattr(want, name)), name
+        assert got.polygons.shape == want.polygons.shape
+        assert shapely.equals_exact(got.polygons, want.polygons, 0.0).all()
+    assert together[2].collided_tokens.tolist() == ["obj0"] and not together[0].collided.any()
+    assert build_observations([], ClosedConfig()) == []
