@@ -192,12 +192,6 @@ def _prepared(polygons: ObjectArray) -> ObjectArray:
     return polygons
 
 
-def initial_ego_polygon(inputs: SceneInputs) -> object:
-    """The ego footprint at t = 0 (nuPlan ``car_footprint.oriented_box.geometry``)."""
-    coords = ego_coords(inputs.initial_state[None, None], inputs.vehicle)[0]
-    return polygons_from_corners(coords)[0]
-
-
 def build_obstacles(inputs: SceneInputs, config: ScorerConfig) -> Obstacles:
     """LogReplay agents (t = 0 overlaps with the ego removed from all frames) plus red on-route connectors."""
     return build_obstacles_many([inputs], config)[0]
@@ -261,6 +255,7 @@ def _agent_obstacles(scenes: Sequence[SceneInputs], config: ScorerConfig) -> _Ag
         states[..., AgentIndex.WIDTH],
     )  # [A, T, 4, 2]
     # 1. LogReplayTrafficAgents.simulate_environment: drop every object whose t = 0 box intersects the ego box.
+    # The ego footprints at t = 0 (nuPlan ``car_footprint.oriented_box.geometry``), one per scene.
     initial = np.stack([s.initial_state for s in scenes])
     ego0 = polygons_from_corners(ego_coords(initial[:, None], scenes[0].vehicle)[:, 0])  # [S]
     valid0 = all_valid[:, 0] if num_frames else np.zeros(num_agents, dtype=bool)
