@@ -2,7 +2,7 @@
 NavSim's own median (0.28 s per scene, measured on a 2-core x86-64 VM: PDM_CLOSED golden README, "NavSim timing").
 
 Usage: python benchmarks/bench_pdm_closed.py [--file navsim_pdm_closed_dev.jsonl.gz] [--repeats 3] [--limit N]
-                                             [--batch-size 64] [--baseline-tree DIR --rounds 3]
+                                             [--batch-size 64] [--baseline-tree DIR --rounds 3 [--parallel]]
 Each scene is planned ``repeats`` times (after one warm-up) and its minimum taken, like NavSim's median of 3 runs
 per scene timed PDM-Closed alone (planner inputs, initialize, compute_planner_trajectory): the latency of one
 scene. Then every scene is planned with ``plan_many`` (``--batch-size`` scenes per batch, as metric caching over a
@@ -13,7 +13,8 @@ simulator time ``eval.pdm.simulate.simulate_states`` on the 15 IDM proposals, bo
 
 ``--baseline-tree DIR`` (a folder holding another version's ``eval/`` package, e.g. from
 ``git archive <commit> eval | tar -x -C DIR``) times that version and this one in alternating child processes,
-``--rounds`` times each, and prints both medians per round and their ratio.
+``--rounds`` times each, and prints both medians per round and their ratio. ``--parallel`` runs the two at the
+same time, one per core: on a VM whose speed drifts with the host's load, both then see the same moment.
 """
 
 from __future__ import annotations
@@ -78,21 +79,37 @@ def _simulator_call(inputs, closed):
 
 
 def _compare(args: argparse.Namespace) -> None:
-    """This tree and ``--baseline-tree`` in alternating child processes, ``--rounds`` times each."""
+    """This tree and ``--baseline-tree`` in child processes, ``--rounds`` times each: one after the other, or with
+    ``--parallel`` both at once, one per core, so both see the same moment of a shared machine."""
     forwarded = ["--file", str(args.file), "--repeats", str(args.repeats), "--limit", str(args.limit),
                  "--batch-size", str(args.batch_size)]
     trees = {"baseline": args.baseline_tree.resolve(), "this tree": REPO_ROOT}
+
+    def start(tree: Path) -> subprocess.Popen:
+        env = dict(os.environ, PYTHONPATH=str(tree))
+        return subprocess.Popen([sys.executable, __file__, *forwarded], env=env, cwd=tree,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
     for round_idx in range(args.rounds):
+        outputs = {}
+        if args.parallel:
+            running = {name: start(tree) for name, tree in trees.items()}
+            outputs = {name: proc.communicate() for name, proc in running.items()}
+            codes = {name: proc.returncode for name, proc in running.items()}
+        else:
+            codes = {}
+            for name, tree in trees.items():
+                proc = start(tree)
+                outputs[name] = proc.communicate()
+                codes[name] = proc.returncode
         cpu = {}
         for name, tree in trees.items():
-            env = dict(os.environ, PYTHONPATH=str(tree))
-            run = subprocess.run([sys.executable, __file__, *forwarded], env=env, cwd=tree, capture_output=True,
-                                 text=True, check=True)
-            match = MEDIAN_LINE.search(run.stdout)
-            if match is None:
-                raise RuntimeError(f"no median line in the output of {tree}:\n{run.stdout}{run.stderr}")
+            stdout, stderr = outputs[name]
+            match = MEDIAN_LINE.search(stdout)
+            if codes[name] != 0 or match is None:
+                raise RuntimeError(f"no median line in the output of {tree}:\n{stdout}{stderr}")
             cpu[name] = float(match.group(2))
-            batch = BATCH_LINE.search(run.stdout)  # absent in trees without plan_many
+            batch = BATCH_LINE.search(stdout)  # absent in trees without plan_many
             if batch is not None:
                 cpu[f"{name} batch"] = float(batch.group(2))
             throughput = f", plan_many {cpu[f'{name} batch']:6.1f} ms CPU" if batch is not None else ""
@@ -133,6 +150,9 @@ def main() -> None:
     parser.add_argument("--baseline-tree", type=Path, default=None,
                         help="Folder holding another version's eval/ package: time both, alternating.")
     parser.add_argument("--rounds", type=int, default=3, help="Alternating rounds with --baseline-tree.")
+    parser.add_argument("--parallel", action="store_true",
+                        help="With --baseline-tree: run both trees at once, one per core (needs two idle cores), "
+                             "so both see the same moment of a shared machine.")
     args = parser.parse_args()
     if args.baseline_tree is not None:
         if not (args.baseline_tree / "eval" / "pdm" / "closed").is_dir():
