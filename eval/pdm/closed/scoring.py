@@ -140,9 +140,10 @@ def score_scenes(
     """``score_proposals`` of several scenes from their ``scoring_inputs``: the scenes are prepared together
     (``prepare_scenes``), then each scene's proposals are scored as one NavSim batch."""
     prepared = prepare_scenes(scenes, scorer_config, with_history=False, drivable_polygons=drivable_polygons)
-    # The planner only ranks its proposals: no map-object causes (NavSim's scorer has none either).
+    # The planner only ranks its proposals: no map-object causes (NavSim's scorer has none either), and no v1.1
+    # comfort (NavSim's v2 scorer inside PDM-Closed computes none; ``comfort_v1`` stays NaN).
     return [
-        score_states(p, states, scorer_config, (4.0,), pairwise=False, map_causes=False)
+        score_states(p, states, scorer_config, (4.0,), pairwise=False, map_causes=False, with_v1_comfort=False)
         for p, states in zip(prepared, simulated)
     ]
 

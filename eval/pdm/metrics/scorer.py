@@ -195,6 +195,7 @@ def score_states(
     pairwise: bool = False,
     alone_rows: int = 0,
     map_causes: bool = True,
+    with_v1_comfort: bool = True,
 ) -> ScoreResult:
     """Score ``states [P, T, 11]`` (rear axle, global, 0.1 s) at each horizon -> ``ScoreResult`` of ``[P, H]``.
 
@@ -203,6 +204,7 @@ def score_states(
     ``alone_rows``: the last rows are each scored as NavSim's human-penalty filter scores the human, alone (EP
     normalised by itself) and without the past trajectory (HC 1); the other rows are scored as if they were absent.
     ``map_causes=False`` leaves the map-object causes of DAC, DDC and LK empty (their frames stay).
+    ``with_v1_comfort=False`` leaves ``comfort_v1`` NaN (NavSim v1.1's comfort, which nothing in the v2 score reads).
     """
     if states.ndim != 3 or states.shape[2] != STATE_SIZE:
         raise InputError("states", f"expected [P, T, {STATE_SIZE}], got {states.shape}", prepared.token)
@@ -261,7 +263,7 @@ def score_states(
     if alone_rows:
         hc_alone, bounds_alone = history_comfort(states[num_main:], None, hf, r2c, config)
         hc, hc_bounds = np.concatenate([hc, hc_alone]), np.concatenate([hc_bounds, bounds_alone])
-    comfort_c = v1_comfort(states, hf, r2c, config)
+    comfort_c = v1_comfort(states, hf, r2c, config) if with_v1_comfort else np.full((num_p, hf.shape[0]), np.nan)
     raw = raw_progress(
         prepared.centerline, prepared.centerline_xy, inter.coords[:, :, BBCoordsIndex.CENTER], hf
     )

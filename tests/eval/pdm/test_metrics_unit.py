@@ -279,6 +279,10 @@ def test_history_comfort_passes_smooth_and_fails_yaw_oscillation():
     assert (
         res.explanations["history_comfort"].cause[0, -1] == "yaw_accel"
     )  # first failing bound in NavSim order
+    # Without v1 comfort (PDM-Closed's internal scoring) that column is NaN and every other sub-score unchanged.
+    without = score_states(prepare_scene(scene, CFG), wobble[None], CFG, ALL_HORIZONS_S, with_v1_comfort=False)
+    assert np.isnan(without.comfort_v1).all() and without.comfort_v1.shape == res.comfort_v1.shape
+    np.testing.assert_array_equal(without.metrics_array(), res.metrics_array())
 
 
 def test_two_frame_comfort_consistent_and_changed_plans():
