@@ -23,7 +23,6 @@ from eval.pdm.closed.observation import Observation, build_observations, red_lig
 from eval.pdm.closed.path import Path, make_path, offset_poses
 from eval.pdm.closed.proposals import (
     ProposalBatch,
-    SceneProposals,
     Unrolled,
     extend_chosen_rows,
     proposal_batch,
@@ -108,7 +107,8 @@ def select_proposal(pdm_scores: FloatArray) -> int:
 
 @dataclass(frozen=True)
 class _Setup:
-    """One scene's planner state up to the proposals (everything ``plan`` computes per scene before unrolling)."""
+    """One scene's planner state up to the observation and the proposals, which ``_plan_batch`` builds for a whole
+    batch (everything ``plan`` computes scene by scene)."""
 
     inputs: SceneInputs
     lane_map: LaneMap
@@ -126,13 +126,11 @@ class _Setup:
     targets_mps: FloatArray
     red_light_ids: StrArray  # the observation's red lights and their polygons
     red_light_polygons: np.ndarray
-    observation: Observation | None = None  # filled per batch (``build_observations``)
-    proposals: SceneProposals | None = None  # filled per batch (``scene_proposals_many``)
 
 
 def _setup(inputs: SceneInputs, config: ClosedConfig) -> _Setup:
-    """Steps 1-5 of one scene: route correction, drivable map, observation, starting lane, centreline, paths and
-    target speeds, and the proposals' per-scene inputs."""
+    """Steps 1-5 of one scene: route correction, drivable map, the observation's red lights, starting lane,
+    centreline, paths and target speeds."""
     token = inputs.token
     state = check_initial_state(inputs.initial_state, token)
     vehicle = inputs.vehicle
@@ -185,29 +183,28 @@ def _simulate(setups: list[_Setup], batch: ProposalBatch, config: ClosedConfig,
 
 
 def _plan_batch(setups: list[_Setup], config: ClosedConfig, simulator_config: SimulatorConfig) -> list[ClosedPlan]:
-    """Steps 5-7 for scenes sharing one vehicle: the observations, the proposals' corridors and corridor tables,
-    one unrolling and one simulation over all their proposals, then scoring per scene, ``argmax`` and one extension of every chosen
-    proposal."""
+    """Steps 3 and 5-7 for scenes sharing one vehicle: the observations, the proposals' corridors and corridor
+    tables, one unrolling and one simulation over all their proposals, then scoring, ``argmax`` and one extension
+    of every chosen proposal."""
     vehicle = setups[0].inputs.vehicle
     observations = build_observations([(s.inputs, s.red_light_ids, s.red_light_polygons) for s in setups], config)
     proposals = scene_proposals_many([(s.paths, s.state, s.targets_mps, o) for s, o in zip(setups, observations)],
                                      vehicle, config)
-    setups = [dataclasses.replace(s, observation=o, proposals=p) for s, o, p in zip(setups, observations, proposals)]
     batch = proposal_batch(tuple(proposals), vehicle, config)
     unroll_proposals(batch)
     simulated = _simulate(setups, batch, config, simulator_config)
     per_scene = [simulated[batch.row_offset[k] : batch.row_offset[k + 1]].copy() for k in range(len(setups))]
-    scenes = [scoring_inputs(s.inputs, s.observation, s.centerline, s.route, s.lane_map, s.drivable,
-                             config) for s in setups]
+    scenes = [scoring_inputs(s.inputs, o, s.centerline, s.route, s.lane_map, s.drivable, config)
+              for s, o in zip(setups, observations)]
     scores = score_scenes(scenes, per_scene, [s.drivable_polygons for s in setups])
     chosen = [select_proposal(result.pdm_score[:, -1]) for result in scores]
     extend_chosen_rows(batch, np.array(chosen, dtype=np.int64))
-    return [_closed_plan(s, batch.unrolled(k), per_scene[k], scores[k], chosen[k], config)
+    return [_closed_plan(s, observations[k], batch.unrolled(k), per_scene[k], scores[k], chosen[k], config)
             for k, s in enumerate(setups)]
 
 
-def _closed_plan(s: _Setup, unrolled: Unrolled, simulated: FloatArray, scores: ScoreResult, chosen: int,
-                 config: ClosedConfig) -> ClosedPlan:
+def _closed_plan(s: _Setup, observation: Observation, unrolled: Unrolled, simulated: FloatArray,
+                 scores: ScoreResult, chosen: int, config: ClosedConfig) -> ClosedPlan:
     """The ``ClosedPlan`` of one scene from its setup and its rows of the batch."""
     lane_map, inputs = s.lane_map, s.inputs
     traj_states = np.zeros((config.trajectory_num_poses + 1, STATE_SIZE))
@@ -236,8 +233,8 @@ def _closed_plan(s: _Setup, unrolled: Unrolled, simulated: FloatArray, scores: S
         simulated_states=simulated,
         scores=scores,
         chosen=chosen,
-        observation_tokens=s.observation.tokens,
-        collided_tokens=s.observation.collided_tokens,
+        observation_tokens=observation.tokens,
+        collided_tokens=observation.collided_tokens,
     )
 
 
