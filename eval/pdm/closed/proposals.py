@@ -75,7 +75,7 @@ def corridor_tables(scenes: Sequence[tuple[tuple[Path, ...], tuple[object, ...],
     """The ``CorridorTable`` of every (paths, corridors, observation): per scene one STRtree over every occupancy
     map's polygons, queried with the corridors; the centroids of all scenes projected on their paths in one
     ``project_many`` call."""
-    found = []  # per scene: (union, in each path's corridor, centroids) or None without objects
+    found = []  # per scene: (union, the union entries in each path's corridor) or None without objects
     groups: list[tuple[Path, FloatArray]] = []
     for paths, corridors, obs in scenes:
         num_maps, num_cols = obs.polygons.shape
