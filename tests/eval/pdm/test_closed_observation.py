@@ -40,12 +40,16 @@ def _scene_with(objects):
     return dataclasses.replace(inputs, agents=agents)
 
 
-def test_observation_orders_static_then_vehicles_nearest_first_and_drops_far_objects():
-    scene = _scene_with([])
-    ego = scene.initial_state
+def _ego_frame():
+    """The ego of ``_scene_with``'s scene: its initial state, heading, unit heading vector and box centre."""
+    ego = _scene_with([]).initial_state
     heading = ego[2]
     c = np.array([np.cos(heading), np.sin(heading)])
-    center = ego[:2] + 1.461 * c
+    return ego, heading, c, ego[:2] + 1.461 * c
+
+
+def test_observation_orders_static_then_vehicles_nearest_first_and_drops_far_objects():
+    _, heading, c, center = _ego_frame()
     objects = [
         ("VEHICLE", *(center + 40 * c), heading, *(5 * c)),
         ("VEHICLE", *(center + 20 * c), heading, 0.0, 0.0),
@@ -76,11 +80,7 @@ def test_object_overlapping_the_ego_is_collided():
 
 
 def test_observations_built_together_equal_scene_by_scene():
-    scene = _scene_with([])
-    ego = scene.initial_state
-    heading = ego[2]
-    c = np.array([np.cos(heading), np.sin(heading)])
-    center = ego[:2] + 1.461 * c
+    ego, heading, c, center = _ego_frame()
     first = _scene_with([("VEHICLE", *(center + 40 * c), heading, *(5 * c)), ("TRAFFIC_CONE", *(center + 9 * c), 0.0,
                                                                               0.0, 0.0)])
     empty = _scene_with([])
