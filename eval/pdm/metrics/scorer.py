@@ -183,7 +183,11 @@ def off_route_cause(prepared: PreparedScene, centers: FloatArray, time_idx: IntA
 
 
 def _explain(trace: MetricTrace, tokens: StrArray) -> Explanation:
-    cause = np.where(trace.obstacle >= 0, tokens[np.maximum(trace.obstacle, 0)] if tokens.size else "", "")
+    """The failing obstacle's token where ``trace.obstacle >= 0``, else ''."""
+    hit = trace.obstacle >= 0
+    if not hit.any():  # nothing failed: no string gather (the dtype np.where would give)
+        return Explanation(trace.time_idx, np.full(hit.shape, "", dtype=tokens.dtype if tokens.size else "<U1"))
+    cause = np.where(hit, tokens[np.maximum(trace.obstacle, 0)] if tokens.size else "", "")
     return Explanation(trace.time_idx, cause.astype(str))
 
 
