@@ -47,46 +47,45 @@ def ego_centers(states: FloatArray, vehicle: VehicleParameters) -> FloatArray:
     return states[..., StateIndex.X : StateIndex.Y + 1] + shift
 
 
-def ego_coords(states: FloatArray, vehicle: VehicleParameters) -> FloatArray:
-    """Ego corners and centre of rear-axle states ``[..., 11]`` -> ``[..., 5, 2]`` (BBCoordsIndex order) [m].
+def _trig(headings: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """cos / sin of ``headings`` and of ``headings + pi / 2`` (``translate_lon_lat``'s four terms)."""
+    return (np.cos(headings), np.sin(headings), np.cos(headings + np.pi / 2.0), np.sin(headings + np.pi / 2.0))
 
-    Same arithmetic as ``translate_lon_lat`` per corner, with the four trigonometric terms computed once."""
-    headings = states[..., StateIndex.HEADING]
-    r2c = vehicle.rear_axle_to_center_m
-    cos_h, sin_h = np.cos(headings), np.sin(headings)
-    cos_l, sin_l = np.cos(headings + np.pi / 2.0), np.sin(headings + np.pi / 2.0)
-    out = np.empty(states.shape[:-1] + (5, 2), dtype=np.float64)
-    cx = states[..., StateIndex.X] + r2c * cos_h
-    cy = states[..., StateIndex.Y] + r2c * sin_h
-    out[..., BBCoordsIndex.CENTER, 0] = cx
-    out[..., BBCoordsIndex.CENTER, 1] = cy
-    half_length, half_width = vehicle.length_m / 2.0, vehicle.width_m / 2.0
-    for row, lon, lat in (
-        (BBCoordsIndex.FRONT_LEFT, half_length, half_width),
-        (BBCoordsIndex.FRONT_RIGHT, half_length, -half_width),
-        (BBCoordsIndex.REAR_LEFT, -half_length, half_width),
-        (BBCoordsIndex.REAR_RIGHT, -half_length, -half_width),
-    ):
+
+def _write_corners(out: FloatArray, cx: FloatArray, cy: FloatArray,
+                   trig: tuple[FloatArray, FloatArray, FloatArray, FloatArray], half_length: FloatArray,
+                   half_width: FloatArray) -> None:
+    """Box corners FL, RL, RR, FR of centres ``(cx, cy)`` into ``out[..., 0:4, :]``: ``translate_lon_lat``'s
+    arithmetic per corner with the trigonometric terms ``trig`` (``_trig``) computed once."""
+    cos_h, sin_h, cos_l, sin_l = trig
+    hl, hw = half_length, half_width
+    for row, lon, lat in ((BBCoordsIndex.FRONT_LEFT, hl, hw), (BBCoordsIndex.REAR_LEFT, -hl, hw),
+                          (BBCoordsIndex.REAR_RIGHT, -hl, -hw), (BBCoordsIndex.FRONT_RIGHT, hl, -hw)):
         out[..., row, 0] = cx + ((lat * cos_l) + (lon * cos_h))
         out[..., row, 1] = cy + ((lat * sin_l) + (lon * sin_h))
+
+
+def ego_coords(states: FloatArray, vehicle: VehicleParameters) -> FloatArray:
+    """Ego corners and centre of rear-axle states ``[..., 11]`` -> ``[..., 5, 2]`` (BBCoordsIndex order) [m]."""
+    trig = _trig(states[..., StateIndex.HEADING])
+    r2c = vehicle.rear_axle_to_center_m
+    out = np.empty(states.shape[:-1] + (5, 2), dtype=np.float64)
+    cx = states[..., StateIndex.X] + r2c * trig[0]
+    cy = states[..., StateIndex.Y] + r2c * trig[1]
+    out[..., BBCoordsIndex.CENTER, 0] = cx
+    out[..., BBCoordsIndex.CENTER, 1] = cy
+    _write_corners(out, cx, cy, trig, vehicle.length_m / 2.0, vehicle.width_m / 2.0)
     return out
 
 
 def box_corners(
     centers: FloatArray, headings: FloatArray, lengths: FloatArray, widths: FloatArray
 ) -> FloatArray:
-    """Oriented-box corners (FL, RL, RR, FR) of centres ``[..., 2]`` -> ``[..., 4, 2]`` (nuPlan ``OrientedBox``).
-
-    ``translate_lon_lat``'s arithmetic per corner, with the four trigonometric terms computed once."""
+    """Oriented-box corners (FL, RL, RR, FR) of centres ``[..., 2]`` -> ``[..., 4, 2]`` (nuPlan ``OrientedBox``)."""
     hl, hw = lengths / 2.0, widths / 2.0
-    cos_h, sin_h = np.cos(headings), np.sin(headings)
-    half_pi = np.pi / 2.0
-    cos_l, sin_l = np.cos(headings + half_pi), np.sin(headings + half_pi)
     shape = np.broadcast_shapes(np.shape(centers)[:-1], np.shape(headings), np.shape(hl), np.shape(hw))
     out = np.empty(shape + (4, 2), dtype=np.float64)
-    for row, lon, lat in ((0, hl, hw), (1, -hl, hw), (2, -hl, -hw), (3, hl, -hw)):
-        out[..., row, 0] = centers[..., 0] + ((lat * cos_l) + (lon * cos_h))
-        out[..., row, 1] = centers[..., 1] + ((lat * sin_l) + (lon * sin_h))
+    _write_corners(out, centers[..., 0], centers[..., 1], _trig(headings), hl, hw)
     return out
 
 
