@@ -75,6 +75,24 @@ def _rows_by_layer(inputs: SceneInputs, layer: str, ids: StrArray) -> IntArray:
     return np.array([lookup.get(i, -1) for i in ids.tolist()], dtype=np.int64)
 
 
+def polyline_lengths(vertices: FloatArray, offsets: IntArray) -> FloatArray:
+    """Length [m] of each polyline ``vertices[offsets[i] : offsets[i + 1]]`` (``[V, 2]``, ``offsets [N + 1]``) ->
+    ``[N]``, as GEOS's ``LineString.length``: sqrt(dx * dx + dy * dy) per segment, summed in order; 0 below two
+    vertices."""
+    num = offsets.shape[0] - 1
+    segments = np.maximum(np.diff(offsets), 1) - 1  # [N]
+    if num <= 0 or not segments.any():
+        return np.zeros(max(num, 0), dtype=np.float64)
+    d = np.diff(vertices, axis=0)
+    seg_len = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])  # [V - 1]; rows across polylines are not read
+    starts = offsets[:-1]
+    table = np.zeros((num, int(segments.max())), dtype=np.float64)  # zero padding keeps the running sums
+    rows = np.repeat(np.arange(num), segments)
+    cols = np.arange(rows.shape[0]) - np.repeat(np.cumsum(segments) - segments, segments)
+    table[rows, cols] = seg_len[starts[rows] + cols]
+    return np.cumsum(table, axis=1)[:, -1]  # running sums, left to right like GEOS
+
+
 def _take(polygons: ObjectArray, rows: IntArray) -> ObjectArray:
     """``polygons[rows]`` with None for row -1."""
     out = np.full(rows.shape[0], None, dtype=object)
@@ -84,7 +102,9 @@ def _take(polygons: ObjectArray, rows: IntArray) -> ObjectArray:
 
 def _groups(keys: IntArray, values: IntArray, count: int) -> tuple[IntArray, ...]:
     """``values`` split by ``keys`` (sorted ascending) -> ``count`` arrays, the ``k``-th = ``values[keys == k]``."""
-    return tuple(np.split(values.astype(np.int64), np.searchsorted(keys, np.arange(1, count))))
+    values = values.astype(np.int64)
+    cuts = [0, *np.searchsorted(keys, np.arange(1, count)).tolist(), values.shape[0]]
+    return tuple(values[a:b] for a, b in zip(cuts[:-1], cuts[1:]))
 
 
 def build_lane_map(inputs: SceneInputs) -> LaneMap:
@@ -121,15 +141,8 @@ def build_lane_map(inputs: SceneInputs) -> LaneMap:
     block_incoming = _groups(block_edges[by_target, 1], block_edges[by_target, 0], nb)
     by_block = np.argsort(lane_block, kind="stable")
     block_lanes = _groups(lane_block[by_block], by_block, nb)
-    counts = np.diff(lanes.baseline_offsets)
-    lengths = np.zeros(n, dtype=np.float64)
-    ok = np.flatnonzero(counts > 1)
-    if ok.size:
-        vertex_lane = np.repeat(np.arange(n), counts)
-        keep = np.isin(vertex_lane, ok)
-        lines = shapely.linestrings(lanes.baseline_vertices[keep, :2], indices=vertex_lane[keep])
-        lengths[ok] = shapely.length(lines[ok] if lines.shape[0] == n else lines)
-    area_mask = np.isin(inputs.map.layers, ("INTERSECTION", "CARPARK_AREA"))
+    lengths = polyline_lengths(lanes.baseline_vertices[:, :2], lanes.baseline_offsets)
+    area_mask = (inputs.map.layers == "INTERSECTION") | (inputs.map.layers == "CARPARK_AREA")
     return LaneMap(
         token=token,
         lane_ids=lanes.lane_ids,

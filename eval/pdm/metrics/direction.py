@@ -22,10 +22,17 @@ def oncoming_progress(centers: FloatArray, oncoming: BoolArray, in_intersection:
 
 
 def window_sums(progress: FloatArray, window_frames: int) -> FloatArray:
-    """Sum over frames ``max(0, t - w) ... t`` for every t -> ``[P, T]`` (same slicing as NavSim)."""
-    num_t = progress.shape[1]
-    cols = [progress[:, max(0, t - window_frames) : t + 1].sum(axis=-1) for t in range(num_t)]
-    return np.stack(cols, axis=-1) if cols else np.zeros_like(progress)
+    """Sum over frames ``max(0, t - w) ... t`` for every t -> ``[P, T]`` (same slicing as NavSim; rows that are all
+    zero, most of them, sum to zero without the loop)."""
+    num_p, num_t = progress.shape
+    out = np.zeros((num_p, num_t), dtype=np.float64)
+    rows = np.flatnonzero(progress.any(axis=1))
+    if rows.size == 0 or num_t == 0:
+        return out
+    part = progress[rows] if rows.size < num_p else progress
+    cols = [part[:, max(0, t - window_frames) : t + 1].sum(axis=-1) for t in range(num_t)]
+    out[rows] = np.stack(cols, axis=-1)
+    return out
 
 
 def driving_direction_compliance(

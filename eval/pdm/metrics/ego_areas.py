@@ -221,10 +221,12 @@ def _compute_ego_areas_sparse(
     # Centre lane first (on-route lanes tried first, so "centre in an on-route lane" falls out); most poses lie
     # in it entirely, which resolves their multiple-lanes flag. Corners inside a lane that is covered by a
     # drivable-area polygon are drivable without testing the area polygons.
-    on_route = np.isin(drivable_map.lane_idx, drivable_map.on_route_lane_idx)
+    route = np.zeros(drivable_map.polygons.shape[0] + 1, dtype=bool)  # the last entry stands for "no lane" (-1)
+    route[drivable_map.on_route_lane_idx] = True
+    on_route = route[drivable_map.lane_idx]
     lane_order = np.concatenate([drivable_map.lane_idx[on_route], drivable_map.lane_idx[~on_route]])
     lane_of_center = _first_container(drivable_map, centers, lane_order)
-    center_on_route = np.isin(lane_of_center, drivable_map.on_route_lane_idx)
+    center_on_route = route[lane_of_center]
     resolved = np.zeros(poses, dtype=bool)
     drivable = np.zeros(poses * 4, dtype=bool)
     for j in np.unique(lane_of_center[lane_of_center >= 0]):

@@ -61,3 +61,23 @@ def test_dijkstra_without_target_returns_the_cheapest_deepest_lane():
 def test_dijkstra_start_lane_in_target_block_is_the_whole_path():
     result = dijkstra_lanes(0, _arrays([[1], []]), np.ones(2), np.ones(2, dtype=bool), np.array([9, 9]), 9)
     assert result.found and result.path == (0,)
+
+
+def test_lane_lengths_equal_geos_linestring_lengths():
+    # Dijkstra's edge costs: each baseline's length as GEOS sums it (segment by segment, in order), bit for bit,
+    # at map-scale coordinates; baselines with fewer than two vertices have length 0.
+    import shapely
+
+    from eval.pdm.closed.lane_map import polyline_lengths
+
+    rng = np.random.default_rng(5)
+    counts = rng.integers(0, 40, 300)
+    counts[:3] = [0, 1, 2]
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    vertices = np.cumsum(rng.normal(0, 3.0, (offsets[-1], 2)), axis=0) + np.array([664_123.4, 3_997_456.7])
+    vertices[10] = vertices[9]  # a repeated vertex (zero-length segment)
+    got = polyline_lengths(vertices, offsets)
+    want = [shapely.length(shapely.linestrings(vertices[a:b])) if b - a > 1 else 0.0
+            for a, b in zip(offsets[:-1], offsets[1:])]
+    np.testing.assert_array_equal(got, np.array(want))
+    assert polyline_lengths(np.zeros((0, 2)), np.zeros(1, dtype=np.int64)).shape == (0,)

@@ -388,3 +388,20 @@ def test_lane_keeping_band_matches_exact_distance():
     got = exceeds_limit(prepared.centerline, prepared.lane_keeping_band, centers, 0.5)
     np.testing.assert_array_equal(got, lateral_deviation(prepared.centerline, centers) > 0.5)
     assert not got[1].any()
+
+
+def test_window_sums_equal_navsim_slices_and_skip_zero_rows():
+    # NavSim sums progress[max(0, t - w) : t + 1] per proposal and frame; rows of zeros (most proposals) are not
+    # looped over, and every other row must keep that slice's summation bit for bit.
+    from eval.pdm.metrics import window_sums
+
+    rng = np.random.default_rng(11)
+    progress = rng.exponential(0.3, (9, 41)) * (rng.random((9, 41)) < 0.6)
+    progress[[0, 4, 8]] = 0.0
+    got = window_sums(progress, 10)
+    want = np.array([[progress[p, max(0, t - 10) : t + 1].sum() for t in range(41)] for p in range(9)])
+    assert got.dtype == np.float64 and got.shape == (9, 41)
+    np.testing.assert_array_equal(got, want)
+    assert (got[[0, 4, 8]] == 0).all() and (got[1:4] > 0).any()
+    np.testing.assert_array_equal(window_sums(np.zeros((3, 41)), 10), np.zeros((3, 41)))
+    assert window_sums(np.zeros((0, 41)), 10).shape == (0, 41)
