@@ -31,6 +31,7 @@ from eval.pdm.closed.proposals import (
 )
 from eval.pdm.closed.route import RouteBlocks, correct_route, load_route
 from eval.pdm.closed.scoring import score_scenes, scoring_inputs
+from eval.pdm.gc_pause import gc_paused
 from eval.pdm.geometry import ego_coords
 from eval.pdm.idm import target_velocities
 from eval.pdm.inputs import (
@@ -266,8 +267,9 @@ def _plan_chunk(chunk: list[_Setup], config: ClosedConfig, simulator_config: Sim
     for k, s in enumerate(chunk):
         groups.setdefault(s.inputs.vehicle, []).append(k)
     plans: dict[int, ClosedPlan] = {}
-    for members in groups.values():
-        plans.update(zip(members, _plan_batch([chunk[k] for k in members], config, simulator_config)))
+    with gc_paused():  # the batch's geometries hold no cycles (see gc_pause)
+        for members in groups.values():
+            plans.update(zip(members, _plan_batch([chunk[k] for k in members], config, simulator_config)))
     return [plans[k] for k in range(len(chunk))]
 
 
