@@ -319,8 +319,11 @@ class MapPolygons:
     polygons: Polygons
 
     def drivable_subset(self) -> "MapPolygons":
-        """The polygons of NavSim's ``PDMDrivableMap`` (layers in DRIVABLE_MAP_LAYERS), input order kept."""
+        """The polygons of NavSim's ``PDMDrivableMap`` (layers in DRIVABLE_MAP_LAYERS), input order kept (this
+        object itself when every polygon is drivable, e.g. an already prepared map)."""
         keep = np.isin(self.layers, DRIVABLE_MAP_LAYERS)
+        if keep.all():
+            return self
         return self.subset(np.flatnonzero(keep))
 
     def subset(self, indices: IntArray) -> "MapPolygons":

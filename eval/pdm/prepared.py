@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import shapely
@@ -87,10 +88,13 @@ class DrivableMap:
     lane_idx: IntArray  # LANE, LANE_CONNECTOR (multiple-lanes flag)
     on_route_lane_idx: IntArray  # lanes / connectors whose token is in the route (oncoming flag)
     intersection_idx: IntArray  # INTERSECTION (DDC, LK and TTC exceptions)
-    lane_in_area: (
-        BoolArray  # [M] lane polygon covered by a drivable-area polygon: its interior points are drivable
-    )
     grid_cache: GridCache = field(default_factory=lambda: GridCache(), compare=False, repr=False)
+
+    @cached_property
+    def lane_in_area(self) -> BoolArray:
+        """``[M]``: lane polygon covered by a drivable-area polygon, so that its interior points are drivable
+        (computed on first use: only the containment grid's path reads it)."""
+        return lanes_in_area(self.polygons, self.bounds, self.lane_idx, self.area_idx)
 
     def containment_grid(self, points: FloatArray) -> PolygonGrid | None:
         """The scene's containment raster (built on first use over the bounds of ``points [N, 2]``), or None when
@@ -389,18 +393,6 @@ def build_drivable_map(inputs: SceneInputs, polygons: ObjectArray | None = None)
     lane = np.isin(layers, _LANE_LAYERS)
     on_route = lane & np.isin(sub.tokens, inputs.route.lane_ids)
     area_idx = np.flatnonzero(np.isin(layers, _AREA_LAYERS))
-    # A lane is covered when some area polygon covers it; such an area's bounds contain the lane's bounds, so only
-    # those (area, lane) pairs go to GEOS, in one call.
-    lane_idx = np.flatnonzero(lane)
-    lb, ab = bounds[lane_idx], bounds[area_idx]
-    pair_l, pair_a = np.nonzero(
-        (ab[None, :, 0] <= lb[:, None, 0]) & (ab[None, :, 1] <= lb[:, None, 1])
-        & (ab[None, :, 2] >= lb[:, None, 2]) & (ab[None, :, 3] >= lb[:, None, 3])
-    )
-    lane_in_area = np.zeros(layers.shape[0], dtype=bool)
-    if pair_l.size:
-        covered = shapely.covers(polys[area_idx[pair_a]], polys[lane_idx[pair_l]])
-        lane_in_area[lane_idx[pair_l[covered]]] = True
     return DrivableMap(
         tokens=sub.tokens,
         layers=layers,
@@ -410,8 +402,22 @@ def build_drivable_map(inputs: SceneInputs, polygons: ObjectArray | None = None)
         lane_idx=np.flatnonzero(lane),
         on_route_lane_idx=np.flatnonzero(on_route),
         intersection_idx=np.flatnonzero(layers == "INTERSECTION"),
-        lane_in_area=lane_in_area,
     )
+
+
+def lanes_in_area(polygons: ObjectArray, bounds: FloatArray, lane_idx: IntArray, area_idx: IntArray) -> BoolArray:
+    """``[M]``: the lane polygons (``lane_idx``) that some area polygon (``area_idx``) covers. Such an area's bounds
+    contain the lane's bounds, so only those (area, lane) pairs go to GEOS, in one call."""
+    lb, ab = bounds[lane_idx], bounds[area_idx]
+    pair_l, pair_a = np.nonzero(
+        (ab[None, :, 0] <= lb[:, None, 0]) & (ab[None, :, 1] <= lb[:, None, 1])
+        & (ab[None, :, 2] >= lb[:, None, 2]) & (ab[None, :, 3] >= lb[:, None, 3])
+    )
+    out = np.zeros(polygons.shape[0], dtype=bool)
+    if pair_l.size:
+        covered = shapely.covers(polygons[area_idx[pair_a]], polygons[lane_idx[pair_l]])
+        out[lane_idx[pair_l[covered]]] = True
+    return out
 
 
 def history_padding(inputs: SceneInputs, config: ScorerConfig) -> FloatArray:

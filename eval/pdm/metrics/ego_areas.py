@@ -219,8 +219,7 @@ def _compute_ego_areas_sparse(
     centers = coords[:, :, BBCoordsIndex.CENTER].reshape(-1, 2)
     rears = rear_axle_xy.reshape(-1, 2)
     # Centre lane first (on-route lanes tried first, so "centre in an on-route lane" falls out); most poses lie
-    # in it entirely, which resolves their multiple-lanes flag. Corners inside a lane that is covered by a
-    # drivable-area polygon are drivable without testing the area polygons.
+    # in it entirely, which resolves their multiple-lanes flag.
     route = np.zeros(drivable_map.polygons.shape[0] + 1, dtype=bool)  # the last entry stands for "no lane" (-1)
     route[drivable_map.on_route_lane_idx] = True
     on_route = route[drivable_map.lane_idx]
@@ -228,14 +227,11 @@ def _compute_ego_areas_sparse(
     lane_of_center = _first_container(drivable_map, centers, lane_order)
     center_on_route = route[lane_of_center]
     resolved = np.zeros(poses, dtype=bool)
-    drivable = np.zeros(poses * 4, dtype=bool)
     for j in np.unique(lane_of_center[lane_of_center >= 0]):
         pose = np.flatnonzero(lane_of_center == j)
         pts = (pose[:, None] * 4 + np.arange(4)).reshape(-1)
         inside = shapely.contains_xy(drivable_map.polygons[j], cx[pts], cy[pts])
         resolved[pose[inside.reshape(-1, 4).all(axis=1)]] = True
-        if drivable_map.lane_in_area[j]:
-            drivable[pts[inside]] = True
     # Multiple lanes: count lanes holding >= 1 corner; a lane holding all 4 clears the flag. Only the
     # unresolved poses' corners take part (their own sorted set).
     lanes_touched = np.zeros(poses, dtype=np.int64)
@@ -250,15 +246,11 @@ def _compute_ego_areas_sparse(
         if cand.size == 0:
             continue
         hit = open_pts[cand[shapely.contains_xy(drivable_map.polygons[j], rest_x[cand], rest_y[cand])]]
-        if drivable_map.lane_in_area[j]:
-            drivable[hit] = True
         per_pose = np.bincount(hit // 4, minlength=poses)
         lanes_touched += per_pose > 0
         any_full |= per_pose == 4
-    # Drivable area: corners not yet known to be drivable against the area polygons.
-    unknown = np.flatnonzero(~drivable)
-    drivable[unknown] = _inside_any(drivable_map, corners_xy[unknown], drivable_map.area_idx)
-    corner_ok = drivable.reshape(poses, 4)
+    # Drivable area: every corner against the area polygons (found corners skipped).
+    corner_ok = _inside_any(drivable_map, corners_xy, drivable_map.area_idx).reshape(poses, 4)
     center_inter = _inside_any(drivable_map, centers, drivable_map.intersection_idx)
     rear_inter = _inside_any(drivable_map, rears, drivable_map.intersection_idx)
     shape = (p, t)
