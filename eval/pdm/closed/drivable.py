@@ -46,40 +46,29 @@ def drivable_map(lane_map: LaneMap, ego_center: FloatArray, config: ClosedConfig
     car parks in the box (the box is +- map radius around the ego centre)."""
     r = config.map_radius_m
     blocks = box_intersects(lane_map.block_polygons, ego_center, r)
-    tokens: list[str] = []
-    layers: list[str] = []
-    polys: list[object] = []
-    lane_rows: list[int] = []
-    map_rows: list[int] = []
-    for b in blocks:
-        if lane_map.block_kinds[b] == "ROADBLOCK":
-            tokens.append(str(lane_map.block_ids[b]))
-            layers.append("ROADBLOCK")
-            polys.append(lane_map.block_polygons[b])
-            lane_rows.append(-1)
-            map_rows.append(int(lane_map.block_map_rows[b]))
-    for kind, lane_layer in (("ROADBLOCK", "LANE"), ("ROADBLOCK_CONNECTOR", "LANE_CONNECTOR")):
-        for b in blocks:
-            if lane_map.block_kinds[b] != kind:
-                continue
-            for lane in lane_map.block_lanes[b]:
-                tokens.append(str(lane_map.lane_ids[lane]))
-                layers.append(lane_layer)
-                polys.append(lane_map.lane_polygon(int(lane), "drivable map"))
-                lane_rows.append(int(lane))
-                map_rows.append(int(lane_map.lane_map_rows[lane]))
+    kinds = lane_map.block_kinds[blocks]
+    roadblocks = blocks[kinds == "ROADBLOCK"]
+    lane_groups = [roadblocks, blocks[kinds == "ROADBLOCK_CONNECTOR"]]  # LANE rows, then LANE_CONNECTOR rows
+    lanes = [np.concatenate([np.zeros(0, dtype=np.int64)] + [lane_map.block_lanes[b] for b in g.tolist()])
+             for g in lane_groups]
+    all_lanes = np.concatenate(lanes)
+    missing = np.flatnonzero(shapely.is_missing(lane_map.lane_polygons[all_lanes]))
+    if missing.size:
+        lane_map.lane_polygon(int(all_lanes[missing[0]]), "drivable map")  # raises, naming the lane
     areas = box_intersects(lane_map.area_polygons, ego_center, r)
-    for layer in ("INTERSECTION", "CARPARK_AREA"):
-        for a in areas:
-            if lane_map.area_layers[a] == layer:
-                tokens.append(str(lane_map.area_tokens[a]))
-                layers.append(layer)
-                polys.append(lane_map.area_polygons[a])
-                lane_rows.append(-1)
-                map_rows.append(int(lane_map.area_map_rows[a]))
+    area_layers = lane_map.area_layers[areas]
+    area_groups = [areas[area_layers == "INTERSECTION"], areas[area_layers == "CARPARK_AREA"]]
+    none = np.full(roadblocks.size, -1, dtype=np.int64)
     return DrivableMapObjects(
-        str_array(tokens), str_array(layers), np.array(polys + [None], dtype=object)[:-1],
-        np.array(lane_rows, dtype=np.int64), np.array(map_rows, dtype=np.int64),
+        str_array(np.concatenate([lane_map.block_ids[roadblocks], lane_map.lane_ids[all_lanes]]
+                                 + [lane_map.area_tokens[g] for g in area_groups]).tolist()),
+        str_array(["ROADBLOCK"] * roadblocks.size + ["LANE"] * lanes[0].size + ["LANE_CONNECTOR"] * lanes[1].size
+                  + ["INTERSECTION"] * area_groups[0].size + ["CARPARK_AREA"] * area_groups[1].size),
+        np.concatenate([lane_map.block_polygons[roadblocks], lane_map.lane_polygons[all_lanes]]
+                       + [lane_map.area_polygons[g] for g in area_groups]).astype(object),
+        np.concatenate([none, all_lanes] + [np.full(g.size, -1, dtype=np.int64) for g in area_groups]),
+        np.concatenate([lane_map.block_map_rows[roadblocks], lane_map.lane_map_rows[all_lanes]]
+                       + [lane_map.area_map_rows[g] for g in area_groups]).astype(np.int64),
     )
 
 

@@ -40,11 +40,12 @@ def arc_length_m(xy: FloatArray) -> FloatArray:
     return np.cumsum(np.append(0.0, steps), dtype=np.float64)
 
 
-def make_path(poses: FloatArray) -> Path:
-    """``PDMPath(discrete_path)`` of ``poses: [V, 3]``."""
+def make_path(poses: FloatArray, unwrapped_heading: FloatArray | None = None) -> Path:
+    """``PDMPath(discrete_path)`` of ``poses: [V, 3]``; ``unwrapped_heading: [V]`` ``np.unwrap`` of its headings
+    when already known (a lateral offset keeps the centreline's headings)."""
     poses = np.ascontiguousarray(poses, dtype=np.float64)
     unwrapped = poses.copy()
-    unwrapped[:, 2] = np.unwrap(poses[:, 2], axis=0)
+    unwrapped[:, 2] = np.unwrap(poses[:, 2], axis=0) if unwrapped_heading is None else unwrapped_heading
     progress = arc_length_m(poses[:, :2])
     line = shapely.linestrings(poses[:, :2])
     shapely.prepare(line)
@@ -208,6 +209,14 @@ def substring(path: Path, start_m: float, end_m: float) -> object:
     if int(inside.sum()) > 1:
         return shapely.linestrings(path.poses[inside, :2])
     return shapely.ops.substring(path.line, start, end)
+
+
+def lateral_paths(centerline: FloatArray, offsets_m: Sequence[float]) -> tuple[Path, ...]:
+    """The centreline's ``Path`` followed by one per lateral offset (``offset_poses``), the unwrapped headings
+    computed once for all (the offsets keep the headings)."""
+    center = make_path(centerline)
+    heading = center.unwrapped[:, 2]
+    return (center,) + tuple(make_path(offset_poses(centerline, o), heading) for o in offsets_m)
 
 
 def offset_poses(poses: FloatArray, offset_m: float) -> FloatArray:

@@ -20,7 +20,7 @@ from eval.pdm.closed.drivable import StartingLane, drivable_map, drivable_subset
 from eval.pdm.closed.graph_search import SearchResult, dijkstra_lanes
 from eval.pdm.closed.lane_map import LaneMap, build_lane_map
 from eval.pdm.closed.observation import Observation, build_observations, red_light_ids
-from eval.pdm.closed.path import Path, make_path, offset_poses
+from eval.pdm.closed.path import Path, lateral_paths
 from eval.pdm.closed.proposals import (
     ProposalBatch,
     Unrolled,
@@ -161,7 +161,7 @@ def _setup(inputs: SceneInputs, config: ClosedConfig) -> _Setup:
     centerline = centerline_poses(lane_map, search.path)
     if centerline.shape[0] < 2:
         raise InputError("lanes.baseline_vertices", "the centreline has fewer than 2 vertices", token)
-    paths = (make_path(centerline),) + tuple(make_path(offset_poses(centerline, o)) for o in config.lateral_offsets_m)
+    paths = lateral_paths(centerline, config.lateral_offsets_m)
     # 5. IDM targets from the starting lane's speed limit; corridors and the objects in them.
     limit = float(lane_map.lane_speed_limit_mps[start.lane])
     speed_limit = None if np.isnan(limit) else limit

@@ -112,3 +112,31 @@ def test_golden_command_dispatches_pdm_closed_files_and_fails_on_a_tampered_valu
     done = CliRunner().invoke(golden_command, [str(bad)])
     assert done.exit_code == 1
     assert "trajectory.xy" in done.output and done.output.strip().splitlines()[-1] == "agreement: 0/1 scenes"
+
+
+@needs_golden
+def test_drivable_map_order_and_a_lane_without_polygon(records):
+    # PDMDrivableMap order: roadblocks in the box, their lanes, connector lanes, intersections, car parks. A lane
+    # of a roadblock in the box without a polygon is an input error naming the lane.
+    from eval.pdm.closed.config import DEFAULT_CLOSED_CONFIG
+    from eval.pdm.closed.drivable import drivable_map
+    from eval.pdm.closed.lane_map import build_lane_map
+    from eval.pdm.geometry import ego_coords
+
+    inputs = record_to_inputs(records[0])
+    lane_map = build_lane_map(inputs)
+    center = ego_coords(inputs.initial_state[None], inputs.vehicle)[0, 4]
+    dmap = drivable_map(lane_map, center, DEFAULT_CLOSED_CONFIG)
+    order = ["ROADBLOCK", "LANE", "LANE_CONNECTOR", "INTERSECTION", "CARPARK_AREA"]
+    ranks = [order.index(layer) for layer in dmap.layers.tolist()]
+    assert ranks == sorted(ranks) and {"ROADBLOCK", "LANE", "LANE_CONNECTOR"} <= set(dmap.layers.tolist())
+    assert dmap.tokens.tolist() == [r["token"] for r in records[0]["outputs"]["drivable_map"]]
+    is_lane = dmap.lane_rows >= 0
+    assert (dmap.layers[is_lane] != "ROADBLOCK").all() and lane_map.lane_ids[dmap.lane_rows[is_lane]].tolist() == \
+        dmap.tokens[is_lane].tolist()
+    lane = int(dmap.lane_rows[is_lane][3])
+    polygons = lane_map.lane_polygons.copy()
+    polygons[lane] = None
+    broken = dataclasses.replace(lane_map, lane_polygons=polygons)
+    with pytest.raises(InputError, match=f"{lane_map.lane_ids[lane]}.*drivable map"):
+        drivable_map(broken, center, DEFAULT_CLOSED_CONFIG)
