@@ -83,8 +83,7 @@ def corridor_tables(scenes: Sequence[tuple[tuple[Path, ...], tuple[object, ...],
             found.append(None)
             continue
         flat = obs.polygons.reshape(-1)
-        tree = shapely.STRtree(flat, node_capacity=node_capacity)
-        pairs = np.asarray(tree.query(np.asarray(corridors, dtype=object), predicate="intersects"), dtype=np.int64)
+        pairs = _corridor_pairs(obs, corridors, node_capacity)
         pairs = pairs[:, ~obs.collided[pairs[1] % num_cols]]
         union = np.unique(pairs[1])  # flat indices, map-major then column
         # Box centroids from the observation (GEOS's arithmetic, bit for bit); red lights' lane polygons by GEOS.
@@ -95,7 +94,9 @@ def corridor_tables(scenes: Sequence[tuple[tuple[Path, ...], tuple[object, ...],
         centroids[is_box] = obs.centroids[union_map[is_box], union_col[is_box]]
         if not is_box.all():
             centroids[~is_box] = shapely.get_coordinates(shapely.centroid(flat[union[~is_box]]))
-        mine = [np.isin(union, pairs[1, pairs[0] == lateral]) for lateral in range(len(paths))]
+        mine = [np.zeros(union.size, dtype=bool) for _ in range(len(paths))]
+        for lateral in range(len(paths)):  # every pair's flat index is in the union: its sorted position
+            mine[lateral][np.searchsorted(union, pairs[1, pairs[0] == lateral])] = True
         groups += [(path, centroids[m]) for path, m in zip(paths, mine)]
         found.append((union, mine))
     projected = iter(project_many([g[0] for g in groups], [g[1] for g in groups]))
@@ -118,6 +119,28 @@ def corridor_tables(scenes: Sequence[tuple[tuple[Path, ...], tuple[object, ...],
         tables.append(CorridorTable(tuple(union[span] % num_cols for span in spans),
                                     tuple(progress[:, span] for span in spans)))
     return tables
+
+
+def _corridor_pairs(obs: Observation, corridors: Sequence[object], node_capacity: int) -> IntArray:
+    """(corridor, flat index ``map * columns + column``) pairs ``[2, K]`` of the occupancy-map polygons meeting a
+    corridor. A column whose polygon is the same in every map (a static or standing object, a red light) is
+    tested once and its hits repeated for every map; the pair set is the one of testing every map."""
+    num_maps, num_cols = obs.polygons.shape
+    num_objects = obs.dxy.shape[0]
+    constant = np.ones(num_cols, dtype=bool)
+    constant[:num_objects] = (obs.dxy == 0.0).all(axis=1)
+    moving = np.flatnonzero(~constant)
+    still = np.flatnonzero(constant)
+    moving_flat = (np.arange(num_maps)[:, None] * num_cols + moving[None]).reshape(-1)
+    tested = np.concatenate([moving_flat, still])  # flat indices of the tree's entries (still ones: map 0)
+    tree = shapely.STRtree(obs.polygons.reshape(-1)[tested], node_capacity=node_capacity)
+    hits = np.asarray(tree.query(np.asarray(corridors, dtype=object), predicate="intersects"), dtype=np.int64)
+    flat = tested[hits[1]]
+    is_still = hits[1] >= moving_flat.size
+    repeated = flat[is_still][None] + num_cols * np.arange(num_maps)[:, None]  # [maps, still hits]
+    return np.concatenate(
+        [np.stack([hits[0, ~is_still], flat[~is_still]]),
+         np.stack([np.broadcast_to(hits[0, is_still], repeated.shape).reshape(-1), repeated.reshape(-1)])], axis=1)
 
 
 @dataclass(frozen=True)

@@ -98,3 +98,35 @@ def test_observations_built_together_equal_scene_by_scene():
         assert shapely.equals_exact(got.polygons, want.polygons, 0.0).all()
     assert together[2].collided_tokens.tolist() == ["obj0"] and not together[0].collided.any()
     assert build_observations([], ClosedConfig()) == []
+
+
+def test_corridor_pairs_test_constant_columns_once_and_equal_every_map():
+    # Standing and static objects and red lights have the same polygon in every map: tested once, their hits are
+    # repeated per map. The pair set must be the one of querying every map's polygons.
+    from eval.pdm.closed.proposals import _corridor_pairs
+
+    _, heading, c, center = _ego_frame()
+    normal = np.array([-c[1], c[0]])
+    objects = [
+        ("VEHICLE", *(center + 20 * c), heading, *(6 * c)),  # moves along the corridor
+        ("VEHICLE", *(center + 15 * c + 8 * normal), heading - np.pi / 2, *(-3 * normal)),  # moves into it
+        ("VEHICLE", *(center + 30 * c), heading, 0.0, 0.0),  # standing in it
+        ("TRAFFIC_CONE", *(center + 10 * c + 1.0 * normal), 0.0, 0.0, 0.0),  # static at its edge
+        ("VEHICLE", *(center + 25 * c + 9 * normal), heading, 0.0, 0.0),  # standing beside it
+    ]
+    red = shapely.buffer(shapely.points(*(center + 45 * c)), 2.0)
+    obs = build_observation(_scene_with(objects), str_array(["connector"]), np.array([red], dtype=object),
+                            ClosedConfig())
+    line = shapely.linestrings([center - 5 * c, center + 60 * c])
+    corridors = [shapely.buffer(line, 1.1, cap_style="square"),
+                 shapely.buffer(shapely.offset_curve(line, 3.0), 1.1, cap_style="square")]
+    got = _corridor_pairs(obs, corridors, 10)
+    tree = shapely.STRtree(obs.polygons.reshape(-1), node_capacity=10)
+    want = np.asarray(tree.query(np.asarray(corridors, dtype=object), predicate="intersects"))
+    assert {tuple(p) for p in got.T.tolist()} == {tuple(p) for p in want.T.tolist()}
+    assert got.shape == want.shape
+    num_cols = obs.polygons.shape[1]
+    met = {obs.tokens[k] for k in (got[1] % num_cols).tolist()}
+    assert met == {"obj0", "obj1", "obj2", "obj3", "red_light_connector"}  # obj4 stands beside, never in
+    first_map_of_obj1 = (got[1][got[1] % num_cols == obs.tokens.tolist().index("obj1")] // num_cols).min()
+    assert first_map_of_obj1 > 0  # it reaches the corridors only after a few maps
