@@ -8,6 +8,7 @@ block's incoming / outgoing connectors in table order; a connector's successor i
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import shapely
@@ -61,10 +62,17 @@ class LaneMap:
             raise InputError("map.tokens", f"no polygon for lane {self.lane_ids[lane]!r} ({use})", self.token)
         return poly
 
+    @cached_property
+    def _block_positions(self) -> dict[str, int]:
+        """Roadblock / connector id -> its first index (built on first use)."""
+        positions: dict[str, int] = {}
+        for k, block_id in enumerate(self.block_ids.tolist()):
+            positions.setdefault(block_id, k)
+        return positions
+
     def block_index(self, block_id: str) -> int | None:
         """Index of a roadblock / connector id, None when the map has none (nuPlan ``get_map_object`` -> None)."""
-        hits = np.flatnonzero(self.block_ids == block_id)
-        return int(hits[0]) if hits.size else None
+        return self._block_positions.get(str(block_id))
 
 
 def _rows_by_layer(inputs: SceneInputs, layer: str, ids: StrArray) -> IntArray:

@@ -125,9 +125,15 @@ def raw_progress(
     centerline: object, centerline_xy: FloatArray, centers: FloatArray, horizon_frames: IntArray
 ) -> FloatArray:
     """Raw progress ``[P, H]`` [m] of centres ``[P, T, 2]`` along the centerline (``[C, 2]`` vertices) up to ``N_h``."""
-    frames = np.concatenate([[0], horizon_frames])
-    pts = centers[:, frames].reshape(-1, 2)
-    along = locate_on_polyline(centerline, centerline_xy, pts).reshape(centers.shape[0], frames.size)
+    num_p = centers.shape[0]
+    start = centers[:, 0]
+    if num_p > 1 and (start == start[:1]).all():  # proposals from one initial state: its point is located once
+        pts = np.concatenate([start[:1], centers[:, horizon_frames].reshape(-1, 2)])
+        ends = locate_on_polyline(centerline, centerline_xy, pts)
+        along = np.concatenate([np.repeat(ends[:1], num_p)[:, None], ends[1:].reshape(num_p, -1)], axis=1)
+    else:
+        frames = np.concatenate([[0], horizon_frames])
+        along = locate_on_polyline(centerline, centerline_xy, centers[:, frames].reshape(-1, 2)).reshape(num_p, -1)
     return np.clip(along[:, 1:] - along[:, :1], 0.0, None)
 
 
