@@ -104,14 +104,49 @@ class DrivableMap:
         return self.grid_cache.get(self.polygons, self.bounds, points)
 
 
+class LaneKeepingBand:
+    """Prepared buffers of a centerline at the lane-keeping limit -/+ a margin (inner, outer): a point strictly
+    inside the inner one is certainly within the limit, one outside the outer one certainly beyond it, and only
+    points between them need the exact distance.
+
+    Built on first use over the part of the centerline near the queried points (clipped to their bounds grown by
+    limit + margin + pad, so no centerline point within the limit of a queried point is cut away; the
+    classification equals the one of the whole centerline's buffers), and rebuilt over the union when a later
+    query reaches beyond those bounds.
+    """
+
+    def __init__(self, centerline: object, limit_m: float) -> None:
+        self.centerline = centerline
+        self.limit_m = limit_m
+        self._bounds: tuple[FloatArray, FloatArray] | None = None
+        self._band: tuple[object, object] = (shapely.Polygon(), shapely.Polygon())
+
+    def around(self, points: FloatArray) -> tuple[object, object]:
+        """(inner, outer) valid for every point of ``points [N, 2]`` (non-finite points lie in neither)."""
+        finite = points[np.isfinite(points).all(axis=1)]
+        if finite.shape[0] == 0:
+            return self._band
+        lo, hi = finite.min(axis=0), finite.max(axis=0)
+        if self._bounds is not None:
+            if (lo >= self._bounds[0]).all() and (hi <= self._bounds[1]).all():
+                return self._band
+            lo, hi = np.minimum(lo, self._bounds[0]), np.maximum(hi, self._bounds[1])
+        reach = self.limit_m + _LANE_KEEPING_BAND_MARGIN_M + _LANE_KEEPING_BAND_PAD_M
+        part = shapely.clip_by_rect(self.centerline, lo[0] - reach, lo[1] - reach, hi[0] + reach, hi[1] + reach)
+        inner = shapely.buffer(part, max(self.limit_m - _LANE_KEEPING_BAND_MARGIN_M, 0.0), quad_segs=16)
+        outer = shapely.buffer(part, self.limit_m + _LANE_KEEPING_BAND_MARGIN_M, quad_segs=16)
+        shapely.prepare(inner)
+        shapely.prepare(outer)
+        self._bounds, self._band = (lo, hi), (inner, outer)
+        return self._band
+
+
 @dataclass(frozen=True)
 class PreparedScene:
     """Everything per scene the metrics need, as arrays: obstacles, drivable map, centerline, padded history.
 
     ``centerline_xy: [C, 2]``, ``centerline: shapely LineString`` (NavSim ``PDMPath.linestring``);
-    ``lane_keeping_band``: prepared buffers of the centerline at the LK limit -/+ a margin (inner, outer): a point
-    strictly inside the inner one is certainly within the limit, one outside the outer one certainly beyond it;
-    only points between them need the exact distance.
+    ``lane_keeping_band``: the lane-keeping pre-test around the centerline (``LaneKeepingBand``).
     ``history_states: [Hh, 11]`` human past at t = -1.5 ... -0.2 s (NavSim's history-comfort padding).
     """
 
@@ -122,13 +157,16 @@ class PreparedScene:
     drivable_map: DrivableMap
     centerline_xy: FloatArray
     centerline: object
-    lane_keeping_band: tuple[object, object]
+    lane_keeping_band: LaneKeepingBand
     history_states: FloatArray | None
 
 
 #: Margin around the lane-keeping limit for the buffered pre-test [m]; far above GEOS's buffer approximation
 #: error (chords on arcs, <= 0.01 m at this radius and 16 segments per quadrant, input simplification 1 %).
 _LANE_KEEPING_BAND_MARGIN_M = 0.05
+#: The band is built over the centerline clipped to the queried points' bounds grown by the limit, the margin
+#: and this pad [m]: every centerline point within the limit of a queried point lies inside that rectangle.
+_LANE_KEEPING_BAND_PAD_M = 1.0
 
 #: Containment raster of the drivable map: built when one call tests at least this many points, over their bounds
 #: grown by a margin [m] (at most a square of the given size [m]), rebuilt over the union (once) when more than the
@@ -463,7 +501,7 @@ def prepare_scenes(
     drivable_polygons: Sequence[ObjectArray | None] | None = None,
 ) -> list[PreparedScene]:
     """``prepare_scene`` of every scene (``drivable_polygons``: one entry or None per scene); the obstacles and the
-    lane-keeping bands of all scenes come from one pass each."""
+    centerlines of all scenes come from one pass each."""
     if drivable_polygons is None:
         drivable_polygons = [None] * len(scenes)
     if len(drivable_polygons) != len(scenes):
@@ -474,11 +512,7 @@ def prepare_scenes(
     lengths = np.array([xy.shape[0] for xy in centerlines], dtype=np.int64)
     lines = shapely.linestrings(np.concatenate(centerlines), indices=np.repeat(np.arange(len(scenes)), lengths))
     limit = config.lane_keeping_deviation_limit_m
-    inner = shapely.buffer(lines, max(limit - _LANE_KEEPING_BAND_MARGIN_M, 0.0), quad_segs=16)
-    outer = shapely.buffer(lines, limit + _LANE_KEEPING_BAND_MARGIN_M, quad_segs=16)
     shapely.prepare(lines)
-    shapely.prepare(inner)
-    shapely.prepare(outer)
     obstacles = build_obstacles_many(scenes, config)
     return [
         PreparedScene(
@@ -489,7 +523,7 @@ def prepare_scenes(
             drivable_map=build_drivable_map(inputs, drivable_polygons[k]),
             centerline_xy=centerlines[k],
             centerline=lines[k],
-            lane_keeping_band=(inner[k], outer[k]),
+            lane_keeping_band=LaneKeepingBand(lines[k], limit),
             history_states=history_padding(inputs, config) if with_history else None,
         )
         for k, inputs in enumerate(scenes)

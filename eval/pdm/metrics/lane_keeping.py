@@ -17,7 +17,7 @@ from eval.pdm.inputs import FloatArray, IntArray, StrArray
 from eval.pdm.metrics.collision import MetricTrace
 from eval.pdm.metrics.common import trace_from_first
 from eval.pdm.metrics.progress import locate_on_polyline
-from eval.pdm.prepared import DrivableMap
+from eval.pdm.prepared import DrivableMap, LaneKeepingBand
 
 #: Cause of a lane-keeping failure whose nearest centerline point lies in no on-route lane polygon.
 CENTERLINE_CAUSE = "centerline"
@@ -30,10 +30,12 @@ def lateral_deviation(centerline: object, centers: FloatArray) -> FloatArray:
 
 
 def exceeds_limit(
-    centerline: object, band: tuple[object, object], centers: FloatArray, limit_m: float
+    centerline: object, band: LaneKeepingBand, centers: FloatArray, limit_m: float
 ) -> BoolArray:
     """``[P, T]``: centre farther than ``limit_m`` from the centerline; exact distance only inside the band."""
-    inner, outer = band
+    if limit_m != band.limit_m:
+        raise ValueError(f"lane-keeping limit {limit_m} m differs from the band's {band.limit_m} m")
+    inner, outer = band.around(centers.reshape(-1, 2))
     x, y = centers[..., 0].reshape(-1), centers[..., 1].reshape(-1)
     rest = np.flatnonzero(~shapely.contains_xy(inner, x, y))  # inside the inner buffer: within the limit
     out = np.zeros(x.shape[0], dtype=bool)
@@ -47,7 +49,7 @@ def exceeds_limit(
 
 def exceeds_where_needed(
     centerline: object,
-    band: tuple[object, object],
+    band: LaneKeepingBand,
     centers: FloatArray,
     limit_m: float,
     in_intersection: BoolArray,
@@ -60,6 +62,7 @@ def exceeds_where_needed(
     fail, and only its sentinel frames are tested.
     """
     num_p, num_t = centers.shape[:2]
+    band.around(centers.reshape(-1, 2))  # one band over every centre the calls below may test
     if required_frames < 1:  # every frame fails at once: no sentinel argument
         return exceeds_limit(centerline, band, centers, limit_m)
     out = np.zeros((num_p, num_t), dtype=bool)

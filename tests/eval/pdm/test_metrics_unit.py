@@ -405,3 +405,43 @@ def test_window_sums_equal_navsim_slices_and_skip_zero_rows():
     assert (got[[0, 4, 8]] == 0).all() and (got[1:4] > 0).any()
     np.testing.assert_array_equal(window_sums(np.zeros((3, 41)), 10), np.zeros((3, 41)))
     assert window_sums(np.zeros((0, 41)), 10).shape == (0, 41)
+
+
+def test_lane_keeping_band_clipped_to_the_queried_points_keeps_the_exact_answer():
+    # The band is built over the centerline near the queried points only. On a hairpin whose two legs pass 1.2 m
+    # apart, points near one leg are also near the other; queries far along the line must grow the band, queries
+    # inside its bounds reuse it, and every answer equals the exact distance test.
+    import shapely
+
+    from eval.pdm.metrics import exceeds_limit, lateral_deviation
+    from eval.pdm.prepared import LaneKeepingBand
+
+    t = np.linspace(0.0, np.pi, 60)
+    leg = np.linspace(0.0, 200.0, 120)
+    xy = np.concatenate([np.column_stack([leg, np.zeros_like(leg)]),
+                         np.column_stack([200.0 + 0.6 * np.sin(t), 0.6 - 0.6 * np.cos(t)])[1:],
+                         np.column_stack([leg[::-1], np.full_like(leg, 1.2)])[1:]]) + np.array([5.0e5, 4.0e6])
+    line = shapely.linestrings(xy)
+    band = LaneKeepingBand(line, 0.5)
+    rng = np.random.default_rng(2)
+
+    def centers_near(x0, x1):
+        c = np.stack([rng.uniform(x0, x1, (20, 41)), rng.uniform(-1.5, 2.7, (20, 41))], axis=-1)
+        c[0, :, 1] = np.linspace(0.45, 0.75, 41)  # around the limit of both legs (0.5 from y = 0, 0.7 from 1.2)
+        return c + np.array([5.0e5, 4.0e6])
+
+    first = centers_near(20.0, 40.0)
+    got = exceeds_limit(line, band, first, 0.5)
+    np.testing.assert_array_equal(got, lateral_deviation(line, first) > 0.5)
+    assert got.any() and (~got).any()
+    built = band.around(first.reshape(-1, 2))
+    inside = first[3:9, 10:30]
+    assert all(a is b for a, b in zip(band.around(inside.reshape(-1, 2)), built))  # reused
+    far = centers_near(150.0, 205.0)
+    np.testing.assert_array_equal(exceeds_limit(line, band, far, 0.5), lateral_deviation(line, far) > 0.5)
+    assert all(a is not b for a, b in zip(band.around(far.reshape(-1, 2)), built))  # grown over both regions
+    np.testing.assert_array_equal(exceeds_limit(line, band, first, 0.5), got)
+    nan = np.full((1, 3, 2), np.nan)
+    assert exceeds_limit(line, band, nan, 0.5).all()  # as the exact test: NaN is never within the limit
+    with pytest.raises(ValueError, match="limit"):
+        exceeds_limit(line, band, first, 0.6)

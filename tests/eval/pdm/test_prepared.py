@@ -92,7 +92,9 @@ def _assert_same_prepared(got: PreparedScene, want: PreparedScene) -> None:
     assert np.array_equal(got.drivable_map.lane_in_area, want.drivable_map.lane_in_area)
     assert np.array_equal(got.centerline_xy, want.centerline_xy)
     assert shapely.equals_exact(got.centerline, want.centerline, 0.0)
-    for g, w in zip(got.lane_keeping_band, want.lane_keeping_band):
+    points = got.centerline_xy + 0.3
+    assert got.lane_keeping_band.limit_m == want.lane_keeping_band.limit_m
+    for g, w in zip(got.lane_keeping_band.around(points), want.lane_keeping_band.around(points)):
         assert shapely.equals_exact(g, w, 0.0)
     assert np.array_equal(got.history_states, want.history_states)
     assert got.vehicle == want.vehicle and got.num_frames == want.num_frames
