@@ -226,23 +226,26 @@ def _compute_ego_areas_sparse(
     lane_order = np.concatenate([drivable_map.lane_idx[on_route], drivable_map.lane_idx[~on_route]])
     lane_of_center = _first_container(drivable_map, centers, lane_order)
     center_on_route = route[lane_of_center]
-    resolved = np.zeros(poses, dtype=bool)
+    in_center = np.zeros(poses * 4, dtype=bool)  # corner strictly inside its pose's centre lane
     for j in np.unique(lane_of_center[lane_of_center >= 0]):
         pose = np.flatnonzero(lane_of_center == j)
         pts = (pose[:, None] * 4 + np.arange(4)).reshape(-1)
-        inside = shapely.contains_xy(drivable_map.polygons[j], cx[pts], cy[pts])
-        resolved[pose[inside.reshape(-1, 4).all(axis=1)]] = True
+        in_center[pts] = shapely.contains_xy(drivable_map.polygons[j], cx[pts], cy[pts])
+    corner_hits = in_center.reshape(poses, 4)
+    resolved = corner_hits.all(axis=1)
     # Multiple lanes: count lanes holding >= 1 corner; a lane holding all 4 clears the flag. Only the
-    # unresolved poses' corners take part (their own sorted set).
-    lanes_touched = np.zeros(poses, dtype=np.int64)
+    # unresolved poses' corners take part (their own sorted set). Their centre lane is already known (it holds
+    # some corners, never all four) and is not tested again.
+    lanes_touched = corner_hits.any(axis=1).astype(np.int64)
     any_full = resolved.copy()
     open_pts = (np.flatnonzero(~resolved)[:, None] * 4 + np.arange(4)).reshape(-1)
     rest_x, rest_y = corners_xy[open_pts, 0], corners_xy[open_pts, 1]
     rest_pose = open_pts // 4
+    rest_center = lane_of_center[rest_pose]
     boxes = _BoxCandidates(rest_x, rest_y, drivable_map.bounds[drivable_map.lane_idx])
     for k in boxes.occupied().tolist():
         j = int(drivable_map.lane_idx[k])
-        cand = boxes.of(k, ~any_full[rest_pose])
+        cand = boxes.of(k, ~any_full[rest_pose] & (rest_center != j))
         if cand.size == 0:
             continue
         hit = open_pts[cand[shapely.contains_xy(drivable_map.polygons[j], rest_x[cand], rest_y[cand])]]
