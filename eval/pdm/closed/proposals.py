@@ -15,7 +15,7 @@ cost of numpy and shapely once per step instead of once per scene and step.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
@@ -231,7 +231,8 @@ class ProposalBatch:
     ``headings``, ``is_agent_class``, ``speed_mps``, with ``num_objects: [S]`` (columns from it on are red lights).
     ``slope: [G, V, 3]`` the interpolation slope of the segment starting at each path vertex (``interp1d``'s
     ``(y_hi - y_lo) / (x_hi - x_lo)``, computed once instead of per step); ``poses, idm, lead: [R, T, ...]`` are
-    the ``Unrolled`` arrays of every row, filled in place."""
+    the ``Unrolled`` arrays of every row, filled in place; ``tie_orders`` NavSim's object order per (scene, path,
+    map), found on a leader tie."""
 
     scenes: tuple[SceneProposals, ...]
     vehicle: VehicleParameters
@@ -253,6 +254,7 @@ class ProposalBatch:
     poses: FloatArray
     idm: FloatArray
     lead: FloatArray
+    tie_orders: dict[tuple[int, int, int], list[int]] = field(default_factory=dict, compare=False, repr=False)
 
     def unrolled(self, s: int) -> Unrolled:
         """Scene ``s``'s ``Unrolled`` (copies of its rows, scene-local path indices)."""
@@ -384,12 +386,15 @@ def _rows(b: ProposalBatch, rows: IntArray) -> _Rows:
                  b.slope[lateral].reshape(-1, 3), _row_keys(np.arange(num_r)[:, None], progress).reshape(-1))
 
 
-def _navsim_first(scene: SceneProposals, lateral: int, m: int, tied_cols: IntArray, node_capacity: int) -> int:
-    """Among equally near objects, the one NavSim meets first: order of the STRtree of map ``m`` alone
-    (``lateral`` the scene's own path index)."""
-    tree = shapely.STRtree(scene.observation.polygons[m], node_capacity=node_capacity)
-    order = np.asarray(tree.query(scene.corridors[lateral], predicate="intersects"), dtype=np.int64).tolist()
-    return min(tied_cols.tolist(), key=order.index)
+def _navsim_first(b: ProposalBatch, s: int, lateral: int, m: int, tied_cols: IntArray) -> int:
+    """Among equally near objects, the one NavSim meets first: order of the STRtree of map ``m`` alone (batch
+    scene ``s``, ``lateral`` its own path index); each (scene, path, map) order is kept in ``b.tie_orders``."""
+    scene, orders, key = b.scenes[s], b.tie_orders, (s, lateral, m)
+    if key not in orders:
+        tree = shapely.STRtree(scene.observation.polygons[m], node_capacity=b.config.strtree_node_capacity)
+        hits = tree.query(scene.corridors[lateral], predicate="intersects")
+        orders[key] = np.asarray(hits, dtype=np.int64).tolist()
+    return min(tied_cols.tolist(), key=orders[key].index)
 
 
 def _ego_footprints(poses: FloatArray, vehicle: VehicleParameters) -> ObjectArray:
@@ -442,8 +447,7 @@ def _update_leaders(b: ProposalBatch, r: _Rows, time_idx: int) -> None:
             for k in np.flatnonzero(has_ahead & ((masked == nearest_dist[:, None]).sum(axis=1) > 1)):
                 s = int(r.scene[k])
                 tied = table.cols[s][masked[k] == nearest_dist[k]]
-                nearest_col[k] = _navsim_first(b.scenes[s], int(r.lateral[k] - b.path_offset[s]), m, tied,
-                                               b.config.strtree_node_capacity)
+                nearest_col[k] = _navsim_first(b, s, int(r.lateral[k] - b.path_offset[s]), m, tied)
             is_object = has_ahead & (nearest_col < b.num_objects[r.scene])
             if is_object.any():
                 col = np.where(is_object, nearest_col + b.col_offset[r.scene], 0)
