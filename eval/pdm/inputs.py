@@ -287,7 +287,7 @@ class Polygons:
             _check(bad.size == 0, f"{field_name}.polygon_offsets", f"polygon {bad[0] if bad.size else ''} has no ring", token)
 
 
-def _ranges(starts: IntArray, stops: IntArray) -> IntArray:
+def index_ranges(starts: IntArray, stops: IntArray) -> IntArray:
     """Concatenated ``arange(starts[k], stops[k])`` over k -> ``[sum(stops - starts)]`` int64."""
     lengths = stops - starts
     total = int(lengths.sum())
@@ -330,9 +330,9 @@ class MapPolygons:
         """Polygons at ``indices`` (in that order)."""
         indices = np.asarray(indices, dtype=np.int64).reshape(-1)
         p = self.polygons
-        rings = _ranges(p.polygon_offsets[indices], p.polygon_offsets[indices + 1])
+        rings = index_ranges(p.polygon_offsets[indices], p.polygon_offsets[indices + 1])
         ring_lengths = p.ring_offsets[rings + 1] - p.ring_offsets[rings]
-        verts = p.vertices[_ranges(p.ring_offsets[rings], p.ring_offsets[rings + 1])]
+        verts = p.vertices[index_ranges(p.ring_offsets[rings], p.ring_offsets[rings + 1])]
         ring_offsets = np.concatenate([[0], np.cumsum(ring_lengths)]).astype(np.int64)
         rings_per_polygon = p.polygon_offsets[indices + 1] - p.polygon_offsets[indices]
         polygon_offsets = np.concatenate([[0], np.cumsum(rings_per_polygon)]).astype(np.int64)

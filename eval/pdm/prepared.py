@@ -40,6 +40,7 @@ from eval.pdm.inputs import (
     StrArray,
     TrafficLightStatus,
     VehicleParameters,
+    index_ranges,
     str_array,
 )
 
@@ -104,41 +105,65 @@ class DrivableMap:
         return self.grid_cache.get(self.polygons, self.bounds, points)
 
 
+@dataclass(frozen=True)
+class BandParts:
+    """The lane-keeping band near some points: ``inner`` / ``outer`` prepared buffers of ``near`` at the limit -/+
+    a margin, and ``near`` the centerline's whole segments that meet those points' bounds grown by limit + margin
+    + pad. A point strictly inside ``inner`` is certainly within the limit, one outside ``outer`` certainly
+    beyond it; for the points between them ``near`` gives GEOS's exact distance to the whole centerline (the
+    nearest segment is among its segments, with their own end points)."""
+
+    inner: object
+    outer: object
+    near: object
+
+
 class LaneKeepingBand:
-    """Prepared buffers of a centerline at the lane-keeping limit -/+ a margin (inner, outer): a point strictly
-    inside the inner one is certainly within the limit, one outside the outer one certainly beyond it, and only
-    points between them need the exact distance.
+    """The lane-keeping pre-test of one centerline ``xy [C, 2]``, built on first use around the queried points
+    (``around``) and rebuilt over the union when a later query reaches beyond their bounds."""
 
-    Built on first use over the part of the centerline near the queried points (clipped to their bounds grown by
-    limit + margin + pad, so no centerline point within the limit of a queried point is cut away; the
-    classification equals the one of the whole centerline's buffers), and rebuilt over the union when a later
-    query reaches beyond those bounds.
-    """
-
-    def __init__(self, centerline: object, limit_m: float) -> None:
-        self.centerline = centerline
+    def __init__(self, centerline_xy: FloatArray, limit_m: float) -> None:
+        self.centerline_xy = centerline_xy
         self.limit_m = limit_m
         self._bounds: tuple[FloatArray, FloatArray] | None = None
-        self._band: tuple[object, object] = (shapely.Polygon(), shapely.Polygon())
+        self._parts = BandParts(shapely.Polygon(), shapely.Polygon(), shapely.MultiLineString())
 
-    def around(self, points: FloatArray) -> tuple[object, object]:
-        """(inner, outer) valid for every point of ``points [N, 2]`` (non-finite points lie in neither)."""
+    def around(self, points: FloatArray) -> BandParts:
+        """The band valid for every point of ``points [N, 2]`` (non-finite points lie in neither buffer)."""
         finite = points[np.isfinite(points).all(axis=1)]
         if finite.shape[0] == 0:
-            return self._band
+            return self._parts
         lo, hi = finite.min(axis=0), finite.max(axis=0)
         if self._bounds is not None:
             if (lo >= self._bounds[0]).all() and (hi <= self._bounds[1]).all():
-                return self._band
+                return self._parts
             lo, hi = np.minimum(lo, self._bounds[0]), np.maximum(hi, self._bounds[1])
         reach = self.limit_m + _LANE_KEEPING_BAND_MARGIN_M + _LANE_KEEPING_BAND_PAD_M
-        part = shapely.clip_by_rect(self.centerline, lo[0] - reach, lo[1] - reach, hi[0] + reach, hi[1] + reach)
-        inner = shapely.buffer(part, max(self.limit_m - _LANE_KEEPING_BAND_MARGIN_M, 0.0), quad_segs=16)
-        outer = shapely.buffer(part, self.limit_m + _LANE_KEEPING_BAND_MARGIN_M, quad_segs=16)
+        near = _segments_near(self.centerline_xy, lo - reach, hi + reach)
+        inner = shapely.buffer(near, max(self.limit_m - _LANE_KEEPING_BAND_MARGIN_M, 0.0), quad_segs=16)
+        outer = shapely.buffer(near, self.limit_m + _LANE_KEEPING_BAND_MARGIN_M, quad_segs=16)
         shapely.prepare(inner)
         shapely.prepare(outer)
-        self._bounds, self._band = (lo, hi), (inner, outer)
-        return self._band
+        self._bounds, self._parts = (lo, hi), BandParts(inner, outer, near)
+        return self._parts
+
+
+def _segments_near(xy: FloatArray, lo: FloatArray, hi: FloatArray) -> object:
+    """The whole segments of polyline ``xy [C, 2]`` whose bounds meet the box ``lo .. hi``, with their original
+    vertices: a LineString when they are consecutive, else a MultiLineString of the runs."""
+    a, b = xy[:-1], xy[1:]
+    meets = np.flatnonzero((np.minimum(a[:, 0], b[:, 0]) <= hi[0]) & (np.maximum(a[:, 0], b[:, 0]) >= lo[0])
+                           & (np.minimum(a[:, 1], b[:, 1]) <= hi[1]) & (np.maximum(a[:, 1], b[:, 1]) >= lo[1]))
+    if meets.size == 0:
+        return shapely.MultiLineString()
+    if meets[-1] - meets[0] + 1 == meets.size:  # one run
+        return shapely.linestrings(xy[meets[0] : meets[-1] + 2])
+    run_start = np.flatnonzero(np.concatenate([[True], np.diff(meets) > 1]))  # first selected segment of each run
+    first = meets[run_start]
+    last = meets[np.concatenate([run_start[1:], [meets.size]]) - 1]
+    vertex = index_ranges(first, last + 2)  # runs are at least one segment apart: disjoint vertex ranges
+    parts = shapely.linestrings(xy[vertex], indices=np.repeat(np.arange(first.size), last - first + 2))
+    return shapely.multilinestrings(parts)
 
 
 @dataclass(frozen=True)
@@ -523,7 +548,7 @@ def prepare_scenes(
             drivable_map=build_drivable_map(inputs, drivable_polygons[k]),
             centerline_xy=centerlines[k],
             centerline=lines[k],
-            lane_keeping_band=LaneKeepingBand(lines[k], limit),
+            lane_keeping_band=LaneKeepingBand(centerlines[k], limit),
             history_states=history_padding(inputs, config) if with_history else None,
         )
         for k, inputs in enumerate(scenes)

@@ -17,7 +17,7 @@ from eval.pdm.inputs import FloatArray, IntArray, StrArray
 from eval.pdm.metrics.collision import MetricTrace
 from eval.pdm.metrics.common import trace_from_first
 from eval.pdm.metrics.progress import locate_on_polyline
-from eval.pdm.prepared import DrivableMap, LaneKeepingBand
+from eval.pdm.prepared import BandParts, DrivableMap, LaneKeepingBand
 
 #: Cause of a lane-keeping failure whose nearest centerline point lies in no on-route lane polygon.
 CENTERLINE_CAUSE = "centerline"
@@ -29,26 +29,28 @@ def lateral_deviation(centerline: object, centers: FloatArray) -> FloatArray:
     return shapely.distance(pts, centerline).reshape(centers.shape[:2])
 
 
-def exceeds_limit(
-    centerline: object, band: LaneKeepingBand, centers: FloatArray, limit_m: float
-) -> BoolArray:
-    """``[P, T]``: centre farther than ``limit_m`` from the centerline; exact distance only inside the band."""
+def exceeds_limit(band: LaneKeepingBand, centers: FloatArray, limit_m: float) -> BoolArray:
+    """``[P, T]``: centre farther than ``limit_m`` from the band's centerline; exact GEOS distance only between the
+    band's buffers."""
     if limit_m != band.limit_m:
         raise ValueError(f"lane-keeping limit {limit_m} m differs from the band's {band.limit_m} m")
-    inner, outer = band.around(centers.reshape(-1, 2))
+    return _beyond(band.around(centers.reshape(-1, 2)), centers, limit_m)
+
+
+def _beyond(parts: BandParts, centers: FloatArray, limit_m: float) -> BoolArray:
+    """``exceeds_limit`` with the band ``parts`` valid for ``centers [P, T, 2]``."""
     x, y = centers[..., 0].reshape(-1), centers[..., 1].reshape(-1)
-    rest = np.flatnonzero(~shapely.contains_xy(inner, x, y))  # inside the inner buffer: within the limit
+    rest = np.flatnonzero(~shapely.contains_xy(parts.inner, x, y))  # inside the inner buffer: within the limit
     out = np.zeros(x.shape[0], dtype=bool)
-    out[rest] = ~shapely.contains_xy(outer, x[rest], y[rest])
+    out[rest] = ~shapely.contains_xy(parts.outer, x[rest], y[rest])
     unsure = rest[~out[rest]]
     if unsure.size:
-        dist = shapely.distance(shapely.points(x[unsure], y[unsure]), centerline)
+        dist = shapely.distance(shapely.points(x[unsure], y[unsure]), parts.near)
         out[unsure] = dist > limit_m
     return out.reshape(centers.shape[:2])
 
 
 def exceeds_where_needed(
-    centerline: object,
     band: LaneKeepingBand,
     centers: FloatArray,
     limit_m: float,
@@ -62,17 +64,19 @@ def exceeds_where_needed(
     fail, and only its sentinel frames are tested.
     """
     num_p, num_t = centers.shape[:2]
-    band.around(centers.reshape(-1, 2))  # one band over every centre the calls below may test
+    if limit_m != band.limit_m:
+        raise ValueError(f"lane-keeping limit {limit_m} m differs from the band's {band.limit_m} m")
+    parts = band.around(centers.reshape(-1, 2))  # one band over every centre tested below
     if required_frames < 1:  # every frame fails at once: no sentinel argument
-        return exceeds_limit(centerline, band, centers, limit_m)
+        return _beyond(parts, centers, limit_m)
     out = np.zeros((num_p, num_t), dtype=bool)
     sentinels = np.arange(required_frames - 1, num_t, required_frames)
     if num_p == 0 or sentinels.size == 0:
         return out
-    at_sentinel = exceeds_limit(centerline, band, centers[:, sentinels], limit_m)
+    at_sentinel = _beyond(parts, centers[:, sentinels], limit_m)
     open_rows = np.flatnonzero((at_sentinel | in_intersection[:, sentinels]).any(axis=1))
     if open_rows.size:
-        out[open_rows] = exceeds_limit(centerline, band, centers[open_rows], limit_m)
+        out[open_rows] = _beyond(parts, centers[open_rows], limit_m)
     return out
 
 

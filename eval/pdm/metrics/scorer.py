@@ -139,7 +139,6 @@ def compute_intermediates(prepared: PreparedScene, states: FloatArray, config: S
     )
     centers = coords[:, :, BBCoordsIndex.CENTER]
     exceeds = exceeds_where_needed(
-        prepared.centerline,
         prepared.lane_keeping_band,
         centers,
         config.lane_keeping_deviation_limit_m,

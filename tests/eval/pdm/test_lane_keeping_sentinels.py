@@ -33,9 +33,9 @@ def test_sentinel_frames_give_the_same_failures_as_every_frame(required):
         y[i, start : start + length] = rng.choice([-1.0, 1.0]) * rng.uniform(0.55, 2.0)
     centers = np.stack([np.tile(np.arange(NUM_FRAMES, dtype=float), (num_p, 1)), y], axis=-1)
     in_inter = rng.random((num_p, NUM_FRAMES)) < 0.1
-    full = exceeds_limit(prepared.centerline, prepared.lane_keeping_band, centers, 0.5)
+    full = exceeds_limit(prepared.lane_keeping_band, centers, 0.5)
     np.testing.assert_array_equal(full, np.abs(y) > 0.5)  # distance to y = 0 is |y| here
-    needed = exceeds_where_needed(prepared.centerline, prepared.lane_keeping_band, centers, 0.5, in_inter, required)
+    needed = exceeds_where_needed(prepared.lane_keeping_band, centers, 0.5, in_inter, required)
     expected = first_lane_keeping_failure(full, in_inter, required)
     got = first_lane_keeping_failure(needed, in_inter, required)
     np.testing.assert_array_equal(got, expected)

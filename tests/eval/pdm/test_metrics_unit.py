@@ -385,7 +385,7 @@ def test_lane_keeping_band_matches_exact_distance():
     centers[0, :, 1] = np.linspace(0.49, 0.51, NUM_FRAMES)  # straddles the limit
     centers[1, :, 0] = np.linspace(-20.0, 110.0, NUM_FRAMES)
     centers[1, :, 1] = 0.5  # exactly at the limit beside the line: not beyond it
-    got = exceeds_limit(prepared.centerline, prepared.lane_keeping_band, centers, 0.5)
+    got = exceeds_limit(prepared.lane_keeping_band, centers, 0.5)
     np.testing.assert_array_equal(got, lateral_deviation(prepared.centerline, centers) > 0.5)
     assert not got[1].any()
 
@@ -422,7 +422,7 @@ def test_lane_keeping_band_clipped_to_the_queried_points_keeps_the_exact_answer(
                          np.column_stack([200.0 + 0.6 * np.sin(t), 0.6 - 0.6 * np.cos(t)])[1:],
                          np.column_stack([leg[::-1], np.full_like(leg, 1.2)])[1:]]) + np.array([5.0e5, 4.0e6])
     line = shapely.linestrings(xy)
-    band = LaneKeepingBand(line, 0.5)
+    band = LaneKeepingBand(xy, 0.5)
     rng = np.random.default_rng(2)
 
     def centers_near(x0, x1):
@@ -431,17 +431,23 @@ def test_lane_keeping_band_clipped_to_the_queried_points_keeps_the_exact_answer(
         return c + np.array([5.0e5, 4.0e6])
 
     first = centers_near(20.0, 40.0)
-    got = exceeds_limit(line, band, first, 0.5)
+    got = exceeds_limit(band, first, 0.5)
     np.testing.assert_array_equal(got, lateral_deviation(line, first) > 0.5)
     assert got.any() and (~got).any()
     built = band.around(first.reshape(-1, 2))
+    # Between the buffers the exact distance comes from the band's whole segments: GEOS's value, bit for bit.
+    pts = shapely.points(first.reshape(-1, 2))
+    full = shapely.distance(pts, line)
+    close = full <= 0.6
+    np.testing.assert_array_equal(shapely.distance(pts[close], built.near), full[close])
+    assert close.sum() > 50 and shapely.get_num_coordinates(built.near) < xy.shape[0] / 3
     inside = first[3:9, 10:30]
-    assert all(a is b for a, b in zip(band.around(inside.reshape(-1, 2)), built))  # reused
+    assert band.around(inside.reshape(-1, 2)) is built  # reused
     far = centers_near(150.0, 205.0)
-    np.testing.assert_array_equal(exceeds_limit(line, band, far, 0.5), lateral_deviation(line, far) > 0.5)
-    assert all(a is not b for a, b in zip(band.around(far.reshape(-1, 2)), built))  # grown over both regions
-    np.testing.assert_array_equal(exceeds_limit(line, band, first, 0.5), got)
+    np.testing.assert_array_equal(exceeds_limit(band, far, 0.5), lateral_deviation(line, far) > 0.5)
+    assert band.around(far.reshape(-1, 2)) is not built  # grown over both regions
+    np.testing.assert_array_equal(exceeds_limit(band, first, 0.5), got)
     nan = np.full((1, 3, 2), np.nan)
-    assert exceeds_limit(line, band, nan, 0.5).all()  # as the exact test: NaN is never within the limit
+    assert exceeds_limit(band, nan, 0.5).all()  # as the exact test: NaN is never within the limit
     with pytest.raises(ValueError, match="limit"):
-        exceeds_limit(line, band, first, 0.6)
+        exceeds_limit(band, first, 0.6)

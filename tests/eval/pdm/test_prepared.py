@@ -94,8 +94,9 @@ def _assert_same_prepared(got: PreparedScene, want: PreparedScene) -> None:
     assert shapely.equals_exact(got.centerline, want.centerline, 0.0)
     points = got.centerline_xy + 0.3
     assert got.lane_keeping_band.limit_m == want.lane_keeping_band.limit_m
-    for g, w in zip(got.lane_keeping_band.around(points), want.lane_keeping_band.around(points)):
-        assert shapely.equals_exact(g, w, 0.0)
+    g, w = got.lane_keeping_band.around(points), want.lane_keeping_band.around(points)
+    for name in ("inner", "outer", "near"):
+        assert shapely.equals_exact(getattr(g, name), getattr(w, name), 0.0), name
     assert np.array_equal(got.history_states, want.history_states)
     assert got.vehicle == want.vehicle and got.num_frames == want.num_frames
 
