@@ -35,9 +35,9 @@ class Path:
 
 def arc_length_m(xy: FloatArray) -> FloatArray:
     """Cumulative arc length of ``[V, 2]`` vertices -> [V] [m] (``calculate_progress``, duplicates give 0 steps)."""
-    d = np.diff(xy, axis=0)
+    d = xy[1:] - xy[:-1]
     steps = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
-    return np.cumsum(np.append(0.0, steps), dtype=np.float64)
+    return np.cumsum(np.concatenate([[0.0], steps]), dtype=np.float64)
 
 
 def make_path(poses: FloatArray, unwrapped_heading: FloatArray | None = None) -> Path:
