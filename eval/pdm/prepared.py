@@ -130,10 +130,14 @@ class LaneKeepingBand:
 
     def around(self, points: FloatArray) -> BandParts:
         """The band valid for every point of ``points [N, 2]`` (non-finite points lie in neither buffer)."""
-        finite = points[np.isfinite(points).all(axis=1)]
-        if finite.shape[0] == 0:
+        if points.shape[0] == 0:
             return self._parts
-        lo, hi = finite.min(axis=0), finite.max(axis=0)
+        lo, hi = np.fmin.reduce(points, axis=0), np.fmax.reduce(points, axis=0)  # NaN coordinates ignored
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+            finite = points[np.isfinite(points).all(axis=1)]
+            if finite.shape[0] == 0:
+                return self._parts
+            lo, hi = finite.min(axis=0), finite.max(axis=0)
         if self._bounds is not None:
             if (lo >= self._bounds[0]).all() and (hi <= self._bounds[1]).all():
                 return self._parts

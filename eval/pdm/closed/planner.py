@@ -32,7 +32,7 @@ from eval.pdm.closed.proposals import (
 from eval.pdm.closed.route import RouteBlocks, correct_route, load_route
 from eval.pdm.closed.scoring import score_scenes, scoring_inputs
 from eval.pdm.gc_pause import gc_paused
-from eval.pdm.geometry import ego_coords
+from eval.pdm.geometry import ego_centers
 from eval.pdm.idm import target_velocities
 from eval.pdm.inputs import (
     STATE_SIZE,
@@ -142,7 +142,7 @@ def _setup(inputs: SceneInputs, config: ClosedConfig) -> _Setup:
     route = load_route(lane_map, corrected_ids)
     route_lane_ids = lane_map.lane_ids[route.lanes]
     # 2. Drivable map around the ego centre.
-    center = ego_coords(state[None], vehicle)[0, 4]
+    center = ego_centers(state, vehicle)
     dmap = drivable_map(lane_map, center, config)
     # 3. The red on-route connectors of the observation (the forecast objects follow per batch).
     red_ids = red_light_ids(inputs, route_lane_ids)
