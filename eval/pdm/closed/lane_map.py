@@ -13,6 +13,7 @@ from functools import cached_property
 import numpy as np
 import shapely
 
+from eval.pdm.closed.path import polyline_lengths
 from eval.pdm.inputs import FloatArray, InputError, IntArray, SceneInputs, StrArray
 
 ObjectArray = np.ndarray
@@ -81,24 +82,6 @@ def _rows_by_layer(inputs: SceneInputs, layer: str, ids: StrArray) -> IntArray:
     rows = np.flatnonzero(inputs.map.layers == layer)
     lookup = {str(t): int(r) for t, r in zip(inputs.map.tokens[rows].tolist(), rows)}
     return np.array([lookup.get(i, -1) for i in ids.tolist()], dtype=np.int64)
-
-
-def polyline_lengths(vertices: FloatArray, offsets: IntArray) -> FloatArray:
-    """Length [m] of each polyline ``vertices[offsets[i] : offsets[i + 1]]`` (``[V, 2]``, ``offsets [N + 1]``) ->
-    ``[N]``, as GEOS's ``LineString.length``: sqrt(dx * dx + dy * dy) per segment, summed in order; 0 below two
-    vertices."""
-    num = offsets.shape[0] - 1
-    segments = np.maximum(np.diff(offsets), 1) - 1  # [N]
-    if num <= 0 or not segments.any():
-        return np.zeros(max(num, 0), dtype=np.float64)
-    d = np.diff(vertices, axis=0)
-    seg_len = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])  # [V - 1]; rows across polylines are not read
-    starts = offsets[:-1]
-    table = np.zeros((num, int(segments.max())), dtype=np.float64)  # zero padding keeps the running sums
-    rows = np.repeat(np.arange(num), segments)
-    cols = np.arange(rows.shape[0]) - np.repeat(np.cumsum(segments) - segments, segments)
-    table[rows, cols] = seg_len[starts[rows] + cols]
-    return np.cumsum(table, axis=1)[:, -1]  # running sums, left to right like GEOS
 
 
 def _take(polygons: ObjectArray, rows: IntArray) -> ObjectArray:

@@ -33,11 +33,33 @@ class Path:
         return float(self.progress_m[-1])
 
 
+def segment_lengths(xy: FloatArray) -> FloatArray:
+    """Lengths [m] of the segments between consecutive vertices ``[V, 2]`` -> ``[V - 1]``: sqrt(dx * dx + dy * dy),
+    GEOS's and NavSim's arithmetic."""
+    d = xy[1:] - xy[:-1]
+    return np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+
+
 def arc_length_m(xy: FloatArray) -> FloatArray:
     """Cumulative arc length of ``[V, 2]`` vertices -> [V] [m] (``calculate_progress``, duplicates give 0 steps)."""
-    d = xy[1:] - xy[:-1]
-    steps = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
-    return np.cumsum(np.concatenate([[0.0], steps]), dtype=np.float64)
+    return np.cumsum(np.concatenate([[0.0], segment_lengths(xy)]), dtype=np.float64)
+
+
+def polyline_lengths(vertices: FloatArray, offsets: IntArray) -> FloatArray:
+    """Length [m] of each polyline ``vertices[offsets[i] : offsets[i + 1]]`` (``[V, 2]``, ``offsets [N + 1]``) ->
+    ``[N]``, as GEOS's ``LineString.length``: ``segment_lengths`` summed in order (``arc_length_m``'s last value,
+    for every polyline at once); 0 below two vertices."""
+    num = offsets.shape[0] - 1
+    segments = np.maximum(np.diff(offsets), 1) - 1  # [N]
+    if num <= 0 or not segments.any():
+        return np.zeros(max(num, 0), dtype=np.float64)
+    seg_len = segment_lengths(vertices)  # [V - 1]; rows across polylines are not read
+    starts = offsets[:-1]
+    table = np.zeros((num, int(segments.max())), dtype=np.float64)  # zero padding keeps the running sums
+    rows = np.repeat(np.arange(num), segments)
+    cols = np.arange(rows.shape[0]) - np.repeat(np.cumsum(segments) - segments, segments)
+    table[rows, cols] = seg_len[starts[rows] + cols]
+    return np.cumsum(table, axis=1)[:, -1]  # running sums, left to right like GEOS
 
 
 def make_path(poses: FloatArray, unwrapped_heading: FloatArray | None = None) -> Path:

@@ -32,9 +32,14 @@ def lateral_deviation(centerline: object, centers: FloatArray) -> FloatArray:
 def exceeds_limit(band: LaneKeepingBand, centers: FloatArray, limit_m: float) -> BoolArray:
     """``[P, T]``: centre farther than ``limit_m`` from the band's centerline; exact GEOS distance only between the
     band's buffers."""
+    return _beyond(_band_parts(band, centers, limit_m), centers, limit_m)
+
+
+def _band_parts(band: LaneKeepingBand, centers: FloatArray, limit_m: float) -> BandParts:
+    """``band`` around ``centers [..., 2]``, built for ``limit_m`` (else a ValueError)."""
     if limit_m != band.limit_m:
         raise ValueError(f"lane-keeping limit {limit_m} m differs from the band's {band.limit_m} m")
-    return _beyond(band.around(centers.reshape(-1, 2)), centers, limit_m)
+    return band.around(centers.reshape(-1, 2))
 
 
 def _beyond(parts: BandParts, centers: FloatArray, limit_m: float) -> BoolArray:
@@ -64,9 +69,7 @@ def exceeds_where_needed(
     fail, and only its sentinel frames are tested.
     """
     num_p, num_t = centers.shape[:2]
-    if limit_m != band.limit_m:
-        raise ValueError(f"lane-keeping limit {limit_m} m differs from the band's {band.limit_m} m")
-    parts = band.around(centers.reshape(-1, 2))  # one band over every centre tested below
+    parts = _band_parts(band, centers, limit_m)  # one band over every centre tested below
     if required_frames < 1:  # every frame fails at once: no sentinel argument
         return _beyond(parts, centers, limit_m)
     out = np.zeros((num_p, num_t), dtype=bool)

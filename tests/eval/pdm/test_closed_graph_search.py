@@ -68,7 +68,7 @@ def test_lane_lengths_equal_geos_linestring_lengths():
     # at map-scale coordinates; baselines with fewer than two vertices have length 0.
     import shapely
 
-    from eval.pdm.closed.lane_map import polyline_lengths
+    from eval.pdm.closed.path import polyline_lengths
 
     rng = np.random.default_rng(5)
     counts = rng.integers(0, 40, 300)
