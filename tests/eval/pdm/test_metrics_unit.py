@@ -373,6 +373,50 @@ def test_sparse_ego_areas_equal_dense_kernel():
     assert ml.any() and nd.any() and onc.any() and (~ml).any()
 
 
+def _box_map(lanes: list, area) -> "DrivableMap":
+    """A DrivableMap of lane polygons (all on route) and one drivable-area polygon, in that order."""
+    import shapely
+
+    from eval.pdm.prepared import DrivableMap
+
+    polygons = np.array([*lanes, area], dtype=object)
+    shapely.prepare(polygons)
+    m = polygons.shape[0]
+    lane_idx = np.arange(m - 1)
+    return DrivableMap(tokens=np.array([f"p{k}" for k in range(m)]), layers=np.array(["LANE"] * (m - 1) + ["ROADBLOCK"]),
+                       polygons=polygons, bounds=shapely.bounds(polygons), area_idx=np.array([m - 1]),
+                       lane_idx=lane_idx, on_route_lane_idx=lane_idx, intersection_idx=np.zeros(0, dtype=np.int64))
+
+
+@pytest.mark.parametrize("third, expected", [
+    ("whole", False),  # a third lane holds all four corners: not in multiple lanes
+    ("all_but_front_left", True),  # it misses corner 0 only
+    ("front_left_only", True),  # it holds corner 0 only
+])
+def test_multiple_lanes_after_two_lanes_are_touched(third, expected):
+    # A pose straddles lanes A (its centre lane, y 0..3.5) and B (y 3.5..7); a third lane C, after both in map order,
+    # decides the flag by whether it holds all four corners. Corners (heading +x, centre (10, 3), 4 x 2 m):
+    # FL (12, 4), RL (8, 4), RR (8, 2), FR (12, 2): A holds RR, FR; B holds FL, RL. NavSim: flag = corners in more
+    # than one lane and no lane holding all four.
+    import shapely
+
+    from eval.pdm.metrics import compute_ego_areas, points_in_map
+
+    lane_a, lane_b = shapely.box(0, 0, 20, 3.5), shapely.box(0, 3.5, 20, 7)
+    notch = shapely.box(11.5, 3.5, 12.5, 4.5)
+    lane_c = {"whole": shapely.box(5, 1, 15, 6), "all_but_front_left": shapely.box(5, 1, 15, 6).difference(notch),
+              "front_left_only": notch}[third]
+    dm = _box_map([lane_a, lane_b, lane_c], shapely.box(-10, -10, 30, 20))
+    corners = np.array([[12, 4], [8, 4], [8, 2], [12, 2], [10, 3]], dtype=float)
+    coords = np.broadcast_to(corners, (1, 3, 5, 2)).copy()
+    areas = compute_ego_areas(dm, coords, coords[:, :, 4])
+    assert areas.multiple_lanes.tolist() == [[expected] * 3]
+    inside = points_in_map(dm, coords.reshape(-1, 2)).reshape(1, 3, 5, -1)
+    ml, nd, onc = area_flags(inside[:, :, :4], inside[:, :, 4], dm.lane_idx, dm.area_idx, dm.on_route_lane_idx)
+    np.testing.assert_array_equal(areas.multiple_lanes, ml)
+    assert not nd.any() and not onc.any() and not areas.non_drivable.any()
+
+
 def test_lane_keeping_band_matches_exact_distance():
     # The buffered pre-test must agree with the exact GEOS distance, also right at the 0.5 m limit.
     from eval.pdm.metrics import exceeds_limit, lateral_deviation
