@@ -1,4 +1,4 @@
-"""CUDA checks of the world model, in one short run on a machine with a GPU (a few minutes on one H100).
+"""CUDA checks of the world model and the reward model, in one short run on a machine with a GPU (minutes).
 
 Usage: python benchmarks/cuda_check.py [--device cuda] [--out cuda_check.json] [--quick] [--large-preset paper]
 
@@ -9,15 +9,18 @@ Usage: python benchmarks/cuda_check.py [--device cuda] [--out cuda_check.json] [
 4. Several GPUs: ``torchrun --nproc_per_node=N`` on NCCL keeps the weights identical on every rank and only rank 0
    saves. With one GPU this is not run (NCCL takes one process per GPU) and is reported as such; on the CPU it runs
    2 gloo ranks.
-5. The large preset (``paper`` by default) on the device under bf16 autocast: one flow-matching and one
+5. AD-RM: the README's chain at tiny size (scenes, vocabulary, labels, autoencoder, candidate latents; the world
+   model trained on the device), then the reward model from one seed on the CPU and on the device: the first step's
+   loss agrees, the device's losses are finite, its checkpoint loads on the CPU.
+6. The large preset (``paper`` by default) on the device under bf16 autocast: one flow-matching and one
    shortcut-forcing training step with AdamW (finite losses, peak memory), then the rollout latency per frame at 1,
    4 and 16 sampling steps as ratios measured in the run (paper: 0.03 s against 0.40 s, 13x). On fresh weights the
    shortcut step's loss is about 0: the adaLN-Zero output layers make student and teacher both predict ~0.
 
-The latents are synthetic (``drifting_latents``: each clip drifts at its own speed), so no scenes, autoencoder or
-renderer are needed. Prints one row per check and ends with ``cuda check: P passed, F failed, S not run``; ``--out``
-writes the rows as JSON; the exit status is 1 when a check failed. With ``--device cpu --quick`` it runs on any
-machine in seconds (the tests run it so).
+Checks 1-4 train on synthetic latents (``drifting_latents``: each clip drifts at its own speed); check 5 runs the
+data pipeline on a few synthetic scenes. Prints one row per check and ends with ``cuda check: P passed, F failed,
+S not run``; ``--out`` writes the rows as JSON; the exit status is 1 when a check failed. With ``--device cpu
+--quick`` it runs on any machine in under a minute (the tests run it so).
 """
 
 from __future__ import annotations
@@ -39,7 +42,14 @@ from typing import Any
 import numpy as np
 import torch
 
+from dreamerad_data.commands.scenes import synth
+from dreamerad_data.labels.filter import FilterConfig
+from dreamerad_data.labels.job import run_labels
+from dreamerad_data.labels.pipeline import LabelConfig
 from dreamerad_data.latents import FRAMES, HISTORY_FRAMES, LatentFrame, latent_writer, read_latent_clips
+from dreamerad_data.vocab import KMeansConfig, build_vocabulary, training_futures
+from dreamerad_models.train_autoencoder import AutoencoderTrainConfig, encode_latents, train_autoencoder
+from dreamerad_models.train_reward_model import RewardTrainConfig, load_reward_model, train_reward_model
 from dreamerad_models.train_world_model import (
     ShortcutObjective,
     WorldModelTrainConfig,
@@ -74,10 +84,15 @@ class CheckConfig:
     large_batch: int = 2
     latency_steps: tuple[int, ...] = (1, 4, 16)
     latency_repeats: int = 3
+    scenes: int = 32  # the vocabulary's k-means needs >= 4 trajectories per entry
+    vocabulary: int = 8
+    autoencoder_steps: int = 40
+    reward_steps: int = 20
     seed: int = 0
 
 
-QUICK = CheckConfig(clips=6, flow_steps=24, shortcut_steps=4, batch_size=4, large_preset="tiny", latency_repeats=1)
+QUICK = CheckConfig(clips=6, flow_steps=24, shortcut_steps=4, batch_size=4, large_preset="tiny", latency_repeats=1,
+                    scenes=16, vocabulary=4, autoencoder_steps=5, reward_steps=4)
 
 
 @dataclass(frozen=True)
@@ -216,6 +231,36 @@ def check_ddp(latents: Path, tmp: Path, device: str) -> Check:
                  f"saved by rank 0 only {saved[0] and not any(saved[1:])}", {"ranks": ranks, "reports": reports})
 
 
+def check_reward_model(tmp: Path, cfg: CheckConfig, device: str) -> Check:
+    """Check 5: the README's chain at tiny size (scenes, vocabulary, labels, autoencoder and candidate latents on
+    the CPU, the world model on the device), then AD-RM from one seed on the CPU and on the device (its frozen
+    world model imagines on the training device)."""
+    scenes, labels, latents = tmp / "rm_scenes", tmp / "rm_labels", tmp / "rm_latents"
+    synth(cfg.scenes, cfg.seed, "train", scenes, shard_size=64, progress=False)
+    vocabulary = build_vocabulary(training_futures(scenes), KMeansConfig(k=cfg.vocabulary, seed=cfg.seed))
+    run_labels(scenes, vocabulary, labels, config=LabelConfig(filter=FilterConfig(k=cfg.vocabulary)), workers=0)
+    train_autoencoder(scenes, tmp / "ae.pt", "tiny", AutoencoderTrainConfig(steps=cfg.autoencoder_steps, batch_size=8,
+                                                                           seed=cfg.seed, threads=1))
+    encode_latents(scenes, tmp / "ae.pt", latents, vocabulary=vocabulary, labels_dir=labels)
+    train_world_model(latents, tmp / "rm_wm.pt", "tiny", WorldModelTrainConfig(
+        flow_steps=cfg.flow_steps, shortcut_steps=cfg.shortcut_steps, batch_size=cfg.batch_size, device=device,
+        seed=cfg.seed, threads=1))
+    runs = {}
+    for where in ("cpu", device):
+        config = RewardTrainConfig(steps=cfg.reward_steps, batch_size=8, seed=cfg.seed, threads=1, device=where)
+        runs[where] = train_reward_model(labels, latents, tmp / "rm_wm.pt", tmp / f"rm_{where}.pt", "tiny", config)
+    cpu, dev = runs["cpu"].losses, runs[device].losses
+    rel = abs(dev[0] - cpu[0]) / abs(cpu[0])
+    model, record = load_reward_model(runs[device].checkpoint)  # on the CPU
+    loads = next(model.parameters()).device.type == "cpu" and record["steps"] == cfg.reward_steps
+    ok = rel <= MAX_FIRST_LOSS_REL_DIFF and falls_finite(dev) and loads
+    return Check("AD-RM from shards: first-step loss, CPU vs device", verdict(ok),
+                 f"{runs[device].clips} candidate clips of {cfg.scenes} scenes; relative difference {rel:.2e} (<= "
+                 f"{MAX_FIRST_LOSS_REL_DIFF:.0e}); device losses {dev[0]:.4f} -> {dev[-1]:.4f} over {len(dev)} steps, "
+                 f"finite; its checkpoint loads on the CPU: {loads}",
+                 {"cpu_losses": cpu, "device_losses": dev, "first_rel_diff": rel, "clips": runs[device].clips})
+
+
 def synchronize(device: torch.device) -> None:
     """Wait for the device's queued work (no-op on the CPU)."""
     if device.type == "cuda":
@@ -223,7 +268,7 @@ def synchronize(device: torch.device) -> None:
 
 
 def check_large(cfg: CheckConfig, device_name: str) -> list[Check]:
-    """Check 5: the large preset built on the device, two bf16-autocast AdamW steps, then sampling latency."""
+    """Check 6: the large preset built on the device, two bf16-autocast AdamW steps, then sampling latency."""
     device = torch.device(device_name)
     config = dataclasses.replace(PRESETS[cfg.large_preset](), max_steps=max(cfg.latency_steps))
     torch.manual_seed(cfg.seed)
@@ -309,6 +354,7 @@ def run_checks(cfg: CheckConfig, device: str) -> list[Check]:
         rows += check_training(latents, tmp, cfg, device)
         rows.append(check_rollout(latents, tmp, cfg, device))
         rows.append(check_ddp(latents, tmp, device))
+        rows.append(check_reward_model(tmp, cfg, device))
     rows += check_large(cfg, device)
     return rows
 
@@ -324,7 +370,7 @@ def main(argv: list[str] | None = None) -> list[Check]:
     parser.add_argument("--device", choices=["cuda", "cpu"], default="cuda")
     parser.add_argument("--quick", action="store_true", help="Tiny sizes (the large check uses the tiny preset).")
     parser.add_argument("--large-preset", choices=sorted(PRESETS), default=None,
-                        help=f"Preset of check 5, default {CheckConfig.large_preset} ({QUICK.large_preset} with --quick).")
+                        help=f"Preset of check 6, default {CheckConfig.large_preset} ({QUICK.large_preset} with --quick).")
     parser.add_argument("--out", type=Path, default=None, help="Write the rows as JSON here.")
     args = parser.parse_args(argv)
     cfg = QUICK if args.quick else CheckConfig()

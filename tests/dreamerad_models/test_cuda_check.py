@@ -1,5 +1,6 @@
-"""benchmarks/cuda_check.py on the CPU (``--device cpu --quick``): every check runs and the ones that do not depend
-on timing pass; asking for CUDA where there is none fails at the first row with exit status 1."""
+"""benchmarks/cuda_check.py on the CPU (``--device cpu --quick``): every check runs, and the ones that do not depend
+on timing pass (CPU against CPU agrees exactly); asking for CUDA where there is none fails at the first row with
+exit status 1."""
 
 from __future__ import annotations
 
@@ -53,6 +54,9 @@ def test_cpu_run_passes_every_check_that_does_not_time(report):
     ddp = _row(rows, "torchrun on gloo")  # on the CPU the DDP check runs 2 gloo ranks (NCCL needs >= 2 GPUs)
     assert ddp.status == "passed" and ddp.values["ranks"] == 2
     assert [r["world"] for r in ddp.values["reports"]] == [2, 2]
+    reward = _row(rows, "AD-RM from shards")  # the README chain on synthetic scenes, then AD-RM twice
+    assert reward.status == "passed" and reward.values["first_rel_diff"] == 0.0 and reward.values["clips"] > 0
+    assert reward.values["cpu_losses"] == reward.values["device_losses"]
 
 
 def test_large_preset_rows_measure_training_and_latency(report):
