@@ -37,7 +37,7 @@ import textwrap
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -123,11 +123,16 @@ def drifting_latents(path: Path, clips: int, tokens: int, channels: int, seed: i
     return path
 
 
+def all_finite(losses: tuple[float, ...]) -> bool:
+    """Every loss finite."""
+    return all(math.isfinite(v) for v in losses)
+
+
 def falls(losses: tuple[float, ...]) -> bool:
     """Finite losses whose last quarter has a lower mean than the first quarter (one stage: the shortcut stage's
     self-consistency loss is of another scale)."""
     q = max(len(losses) // 4, 1)
-    return falls_finite(losses) and float(np.mean(losses[-q:])) < float(np.mean(losses[:q]))
+    return all_finite(losses) and float(np.mean(losses[-q:])) < float(np.mean(losses[:q]))
 
 
 def train_tiny(latents: Path, out: Path, cfg: CheckConfig, device: str, bf16: bool) -> tuple[float, ...]:
@@ -150,16 +155,11 @@ def check_training(latents: Path, tmp: Path, cfg: CheckConfig, device: str) -> l
         Check("tiny fp32: first-step loss, CPU vs device", verdict(rel <= MAX_FIRST_LOSS_REL_DIFF),
               f"relative difference {rel:.2e} (<= {MAX_FIRST_LOSS_REL_DIFF:.0e}); largest over the run {drift:.2e}",
               {"cpu_losses": cpu, "device_losses": dev, "first_rel_diff": rel, "max_rel_diff": drift}),
-        Check("tiny fp32: loss falls on the device", verdict(falls(dev[:flow]) and falls_finite(dev)),
+        Check("tiny fp32: loss falls on the device", verdict(falls(dev[:flow]) and all_finite(dev)),
               stage_detail(dev, flow), {"losses": dev}),
-        Check("tiny bf16 autocast: finite, falling loss on the device", verdict(falls(bf16[:flow]) and falls_finite(bf16)),
+        Check("tiny bf16 autocast: finite, falling loss on the device", verdict(falls(bf16[:flow]) and all_finite(bf16)),
               stage_detail(bf16, flow), {"losses": bf16}),
     ]
-
-
-def falls_finite(losses: tuple[float, ...]) -> bool:
-    """Every loss finite."""
-    return all(math.isfinite(v) for v in losses)
 
 
 def stage_detail(losses: tuple[float, ...], flow_steps: int) -> str:
@@ -253,7 +253,7 @@ def check_reward_model(tmp: Path, cfg: CheckConfig, device: str) -> Check:
     rel = abs(dev[0] - cpu[0]) / abs(cpu[0])
     model, record = load_reward_model(runs[device].checkpoint)  # on the CPU
     loads = next(model.parameters()).device.type == "cpu" and record["steps"] == cfg.reward_steps
-    ok = rel <= MAX_FIRST_LOSS_REL_DIFF and falls_finite(dev) and loads
+    ok = rel <= MAX_FIRST_LOSS_REL_DIFF and all_finite(dev) and loads
     return Check("AD-RM from shards: first-step loss, CPU vs device", verdict(ok),
                  f"{runs[device].clips} candidate clips of {cfg.scenes} scenes; relative difference {rel:.2e} (<= "
                  f"{MAX_FIRST_LOSS_REL_DIFF:.0e}); device losses {dev[0]:.4f} -> {dev[-1]:.4f} over {len(dev)} steps, "
@@ -299,11 +299,10 @@ def check_large(cfg: CheckConfig, device_name: str) -> list[Check]:
         losses.append(float(loss.item()))
     peak_gb = torch.cuda.max_memory_allocated(device) / 2**30 if device.type == "cuda" else None
     peak = "n/a on the CPU" if peak_gb is None else f"{peak_gb:.1f} GiB"
-    train_row = Check(f"{cfg.large_preset} preset: bf16 training steps on the device",
-                      verdict(all(math.isfinite(v) for v in losses)),
-                      f"{params:,} parameters, batch {cfg.large_batch}; losses {losses[0]:.3f} (flow) / "
-                      f"{losses[1]:.3f} (shortcut); {step_s[0]:.2f} / {step_s[1]:.2f} s per step; peak memory {peak}", {"parameters": params, "losses": losses, "step_s": step_s,
-                                             "peak_memory_gib": peak_gb})
+    detail = (f"{params:,} parameters, batch {cfg.large_batch}; losses {losses[0]:.3f} (flow) / {losses[1]:.3f} "
+              f"(shortcut); {step_s[0]:.2f} / {step_s[1]:.2f} s per step; peak memory {peak}")
+    train_row = Check(f"{cfg.large_preset} preset: bf16 training steps on the device", verdict(all_finite(tuple(losses))),
+                      detail, {"parameters": params, "losses": losses, "step_s": step_s, "peak_memory_gib": peak_gb})
     del optimiser, objective
     model.eval()
     hist1, acts1 = history[:1], torch.randn((1, config.history_frames + config.rollout_frames - 1,
@@ -342,20 +341,40 @@ def environment(device: str) -> Check:
                   "gpus": torch.cuda.device_count(), "device": device})
 
 
+def guarded(name: str, check: Callable[[], Check | list[Check]]) -> list[Check]:
+    """The rows of ``check()``, or one failed row ``name`` carrying the exception when it raised (an out-of-memory
+    error in one check still leaves the others' rows)."""
+    try:
+        rows = check()
+    except Exception as error:  # noqa: BLE001 - reported as the check's result, never swallowed
+        return [Check(name, "failed", f"raised {type(error).__name__}: {error}"[:800], {"error": repr(error)[:2000]})]
+    return rows if isinstance(rows, list) else [rows]
+
+
+def report(row: Check) -> Check:
+    """Print one row as soon as it is known (a run cut short still shows the rows before)."""
+    print(f"[{row.status:>7}] {row.name}: {row.detail}", flush=True)
+    return row
+
+
 def run_checks(cfg: CheckConfig, device: str) -> list[Check]:
-    """Every check in order; after a failed environment row nothing else runs."""
-    rows = [environment(device)]
+    """Every check in order, each row printed when it is known; after a failed environment row nothing else runs."""
+    rows = [report(environment(device))]
     if rows[0].status != "passed":
         return rows
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
         base = tiny()
         latents = drifting_latents(tmp / "latents", cfg.clips, base.latent_tokens, base.latent_channels, cfg.seed)
-        rows += check_training(latents, tmp, cfg, device)
-        rows.append(check_rollout(latents, tmp, cfg, device))
-        rows.append(check_ddp(latents, tmp, device))
-        rows.append(check_reward_model(tmp, cfg, device))
-    rows += check_large(cfg, device)
+        checks = [
+            ("tiny fp32: first-step loss, CPU vs device", lambda: check_training(latents, tmp, cfg, device)),
+            ("checkpoint from the device: rollout on CPU vs device", lambda: check_rollout(latents, tmp, cfg, device)),
+            ("torchrun: identical weights on every rank", lambda: check_ddp(latents, tmp, device)),
+            ("AD-RM from shards: first-step loss, CPU vs device", lambda: check_reward_model(tmp, cfg, device)),
+            (f"{cfg.large_preset} preset: bf16 training steps on the device", lambda: check_large(cfg, device)),
+        ]
+        for name, check in checks:
+            rows += [report(row) for row in guarded(name, check)]
     return rows
 
 
@@ -378,8 +397,6 @@ def main(argv: list[str] | None = None) -> list[Check]:
         cfg = dataclasses.replace(cfg, large_preset=args.large_preset)
     started = time.perf_counter()
     rows = run_checks(cfg, args.device)
-    for row in rows:
-        print(f"[{row.status:>7}] {row.name}: {row.detail}")
     line = summary(rows)
     print(f"{line} ({time.perf_counter() - started:.0f} s)")
     if args.out is not None:

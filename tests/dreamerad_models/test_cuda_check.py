@@ -97,3 +97,16 @@ def test_asking_for_cuda_without_a_gpu_fails_at_the_first_row(tmp_path):
     data = json.loads(out.read_text())
     assert [c["status"] for c in data["checks"]] == ["failed"]
     assert data["summary"] == "cuda check: 0 passed, 1 failed, 0 not run"
+
+
+def test_a_check_that_raises_becomes_one_failed_row_naming_the_error():
+    module = _module()
+
+    def out_of_memory():
+        raise RuntimeError("CUDA out of memory. Tried to allocate 2.00 GiB")
+
+    rows = module.guarded("paper preset: bf16 training steps on the device", out_of_memory)
+    assert [(r.name, r.status) for r in rows] == [("paper preset: bf16 training steps on the device", "failed")]
+    assert rows[0].detail == "raised RuntimeError: CUDA out of memory. Tried to allocate 2.00 GiB"
+    fine = module.Check("x", "passed", "", {})
+    assert module.guarded("x", lambda: fine) == [fine] and module.guarded("x", lambda: [fine, fine]) == [fine, fine]
