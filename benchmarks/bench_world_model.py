@@ -5,7 +5,8 @@ Usage: python benchmarks/bench_world_model.py [--seeds 0 1] [--quick] [--bootstr
                                               [--token-condition] [--residual-target]
 Synthetic scenes train a BEV autoencoder (one, shared by every seed) and, per seed, an SF-WM (stage 1 flow
 matching, stage 2 shortcut forcing, K_max = 16) and a plain flow-matching model of the same size and step budget
-(shortcut stage off, sampled with the d = d_min it was trained on). On held-out scenes each model imagines the 8
+(shortcut stage off, sampled with the d = d_min it was trained on), and SF-WM's starting point (its stage 1
+alone: the analogue of the paper's Epona baseline, reported beside the verdict). On held-out scenes each model imagines the 8
 future frames autoregressively from the true history; reported: per-channel IoU of the decoded rasters against
 the ground-truth rasters (pooled over scenes and frames), latent MSE against the encoded truth, the autoencoder's
 own reconstruction IoU (the ceiling), a trivial model that holds frame 0's latent (the floor), and latency per
@@ -227,11 +228,16 @@ def main() -> None:
             fm = train_world_model(tmp / "latents", tmp / f"fm{seed}.pt", "tiny", WorldModelTrainConfig(
                 flow_steps=cfg.flow_steps + cfg.shortcut_steps, shortcut_steps=0, **common), model_config).model
             train_s[seed] = (t1 - t0, time.perf_counter() - t1)
+            # The FM model SF-WM's stage 2 starts from (its stage 1 alone: same seed, same batches and noise), the
+            # analogue of the paper's Epona baseline; information beside the equal-budget FM above.
+            start = train_world_model(tmp / "latents", tmp / f"start{seed}.pt", "tiny", WorldModelTrainConfig(
+                flow_steps=cfg.flow_steps, shortcut_steps=0, **common), model_config).model
             rows[seed], strips = {}, {}
             for steps in cfg.eval_steps:
                 rows[seed][f"SF-WM {steps}"], strips[f"SF-WM {steps}-step"] = evaluate(ae, sf, rasters, actions, steps, None)
             for steps in (1, cfg.k_max):
                 rows[seed][f"FM {steps}"], strips[f"FM {steps}-step"] = evaluate(ae, fm, rasters, actions, steps, d_min)
+            rows[seed]["FM start 1"] = evaluate(ae, start, rasters, actions, 1, d_min)[0]
             latency[seed] = latency_ms_per_frame(sf, ae, rasters, actions, cfg.latency_steps, cfg.latency_repeats)
             if seed == args.seeds[0]:
                 save_strip(rasters[0, 4:] > 0, strips["SF-WM 1-step"][0], args.strip,
@@ -256,15 +262,17 @@ def main() -> None:
         for name, quality in by_model.items():
             print(f"| {seed} | {name} | {iou_cells(quality)} | {quality.latent_mse:.4f} |")
     print()
-    print("| seed | SF 1-step / SF 16-step IoU | SF 1-step / FM 1-step IoU | ms/frame at " +
+    print("| seed | SF 1-step / SF 16-step IoU | SF 1-step / FM 1-step IoU | SF 1-step / FM-start 1-step IoU | ms/frame at " +
           ", ".join(str(s) for s in cfg.latency_steps) + " steps | latency ratios vs 1 step | train s (SF, FM) |")
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|")
     verdicts = []
     for seed, by_model in rows.items():
         one, full, fm_one = by_model["SF-WM 1"].mean_iou, by_model[f"SF-WM {cfg.k_max}"].mean_iou, by_model["FM 1"].mean_iou
         lat = latency[seed]
         ratios = {s: ratio(lat[s], lat[1]) for s in cfg.latency_steps}
-        print(f"| {seed} | {ratio(one, full):.3f} | {ratio(one, fm_one):.3f} | " + " / ".join(f"{lat[s]:.1f}" for s in cfg.latency_steps)
+        start_one = by_model["FM start 1"].mean_iou
+        print(f"| {seed} | {ratio(one, full):.3f} | {ratio(one, fm_one):.3f} | {ratio(one, start_one):.3f} | "
+              + " / ".join(f"{lat[s]:.1f}" for s in cfg.latency_steps)
               + " | " + " / ".join(f"{ratios[s]:.1f}x" for s in cfg.latency_steps)
               + f" | {train_s[seed][0]:.0f}, {train_s[seed][1]:.0f} |")
         verdicts.append((seed, ratio(one, full) >= MIN_ONE_STEP_IOU_FRACTION,
