@@ -168,7 +168,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     parser.add_argument("--quick", action="store_true", help="Tiny sizes, to check that the script runs.")
-    parser.add_argument("--strip", type=Path, default=STRIP, help="Comparison strip PNG.")
+    parser.add_argument("--strip", type=Path, default=None,
+                        help=f"Comparison strip PNG (default {STRIP.name} in benchmarks/results; with --quick, a "
+                             f"temporary folder, so that a check of the script leaves the documented strip alone).")
     parser.add_argument("--bootstrap-fraction", type=float, default=BenchConfig.bootstrap_fraction,
                         help="SF-WM stage 2: share of the batch with shortcut targets (kvfrans/shortcut-models: 0.25).")
     parser.add_argument("--flow-steps", type=int, default=None,
@@ -186,6 +188,8 @@ def main() -> None:
                         help="SF-WM stage 2: EMA teacher with this decay (kvfrans/shortcut-models); default none, "
                              "the paper's (the network is its own teacher).")
     args = parser.parse_args()
+    if args.strip is None:
+        args.strip = Path(tempfile.mkdtemp()) / STRIP.name if args.quick else STRIP
     overrides = {"flow_steps": args.flow_steps, "shortcut_steps": args.shortcut_steps, "train_scenes": args.train_scenes}
     for name, value in overrides.items():
         if value is not None and value < 1:  # SF-WM needs both stages, and training needs scenes
