@@ -32,6 +32,15 @@ def test_synth_benchmark_prints_throughput_and_rss():
     assert "x the 50 scenes/s target" in out
 
 
+def test_world_model_benchmark_quick_prints_its_verdicts_and_leaves_the_strip_alone():
+    strip = REPO_ROOT / "benchmarks" / "results" / "world_model_strip.png"
+    before = strip.read_bytes() if strip.is_file() else None
+    out = _run("bench_world_model.py", "--quick", "--seeds", "0")
+    assert "| 0 | FM start 1 |" in out and "SF 1-step / FM-start 1-step IoU" in out
+    assert "seed 0: 1-step within 10% of 16-step:" in out and "16-step >= 8x 1-step latency:" in out
+    assert (strip.read_bytes() if strip.is_file() else None) == before  # --quick writes its strip elsewhere
+
+
 @pytest.mark.parametrize("script", sorted(p.name for p in (REPO_ROOT / "benchmarks").glob("*.py")))
 def test_benchmark_help_lists_its_options(script):
     """Every benchmark's --help renders (argparse formats help strings with %, which a stray % breaks)."""
