@@ -366,12 +366,13 @@ def run_checks(cfg: CheckConfig, device: str) -> list[Check]:
         tmp = Path(tmp_name)
         base = tiny()
         latents = drifting_latents(tmp / "latents", cfg.clips, base.latent_tokens, base.latent_channels, cfg.seed)
+        # The labels name a check's row when it raises (its own rows carry their own names).
         checks = [
-            ("tiny fp32: first-step loss, CPU vs device", lambda: check_training(latents, tmp, cfg, device)),
-            ("checkpoint from the device: rollout on CPU vs device", lambda: check_rollout(latents, tmp, cfg, device)),
-            ("torchrun: identical weights on every rank", lambda: check_ddp(latents, tmp, device)),
-            ("AD-RM from shards: first-step loss, CPU vs device", lambda: check_reward_model(tmp, cfg, device)),
-            (f"{cfg.large_preset} preset: bf16 training steps on the device", lambda: check_large(cfg, device)),
+            ("checks 1-2: tiny SF-WM training", lambda: check_training(latents, tmp, cfg, device)),
+            ("check 3: checkpoint rollout", lambda: check_rollout(latents, tmp, cfg, device)),
+            ("check 4: torchrun", lambda: check_ddp(latents, tmp, device)),
+            ("check 5: AD-RM from shards", lambda: check_reward_model(tmp, cfg, device)),
+            (f"check 6: {cfg.large_preset} preset", lambda: check_large(cfg, device)),
         ]
         for name, check in checks:
             rows += [report(row) for row in guarded(name, check)]
