@@ -12,7 +12,9 @@ from dreamerad_models import autoencoder, world_model
 from dreamerad_models.commands_reward import reward_model_command
 from dreamerad_models.commands_rl import grpo_command, sft_command
 from dreamerad_models.train_autoencoder import AutoencoderTrainConfig, encode_latents, train_autoencoder
-from dreamerad_models.train_world_model import WorldModelTrainConfig, train_world_model
+from dreamerad_models.checkpoint import load_checkpoint
+from dreamerad_models.train_world_model import WorldModelRun, WorldModelTrainConfig, train_world_model
+from dreamerad_models.world_model import config_from_dict
 
 _PATH = click.Path(path_type=Path)
 
@@ -47,7 +49,11 @@ def train_autoencoder_command(
 @train.command("world-model")
 @click.option("--latents", type=_PATH, required=True, help="Latent shard directory (datasets.md, latent shards).")
 @click.option("--out", type=_PATH, required=True, help="Checkpoint file (.pt).")
-@click.option("--preset", type=click.Choice(sorted(world_model.PRESETS)), default="tiny", show_default=True)
+@click.option("--preset", type=click.Choice(sorted(world_model.PRESETS)), default=None,
+              help="Model size (default tiny); with --init, the checkpoint's model.")
+@click.option("--init", "init", type=_PATH, default=None,
+              help="Start from this world-model checkpoint's weights and model config, e.g. a flow-matching run "
+                   "fine-tuned with --flow-steps 0 (the paper's shortcut stage alone).")
 @click.option("--flow-steps", type=int, default=50, show_default=True, help="Stage 1: flow-matching steps (d = d_min).")
 @click.option("--shortcut-steps", type=int, default=150, show_default=True, help="Stage 2: shortcut-forcing steps.")
 @click.option("--k-max", type=int, default=None, help="K_max (largest step count); default: the preset's.")
@@ -66,7 +72,7 @@ def train_autoencoder_command(
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 def train_world_model_command(
-    latents: Path, out: Path, preset: str, flow_steps: int, shortcut_steps: int, k_max: int | None, batch_size: int,
+    latents: Path, out: Path, preset: str | None, init: Path | None, flow_steps: int, shortcut_steps: int, k_max: int | None, batch_size: int,
     buffer_clips: int, learning_rate: float, bootstrap_fraction: float, ema_decay: float | None, token_condition: bool,
     residual_target: bool, bf16: bool,
     device: str, seed: int,
@@ -75,8 +81,19 @@ def train_world_model_command(
     config = WorldModelTrainConfig(
         flow_steps=flow_steps, shortcut_steps=shortcut_steps, batch_size=batch_size, buffer_clips=buffer_clips,
         learning_rate=learning_rate, bootstrap_fraction=bootstrap_fraction, ema_decay=ema_decay, bf16=bf16, device=device, seed=seed,
+        init=None if init is None else str(init),
     )
-    model_config = dataclasses.replace(world_model.PRESETS[preset](), token_condition=token_condition,
+    if init is not None:
+        given = [flag for flag, value in (("--preset", preset is not None), ("--k-max", k_max is not None),
+                                          ("--token-condition", token_condition), ("--residual-target", residual_target))
+                 if value]
+        if given:
+            raise click.UsageError(f"--init {init} takes the model from the checkpoint; drop {', '.join(given)}")
+        model_config = config_from_dict(load_checkpoint(init)["model_config"])
+        run = train_world_model(latents, out, "tiny", config, model_config)
+        _echo_run(run, flow_steps, shortcut_steps)
+        return
+    model_config = dataclasses.replace(world_model.PRESETS[preset or "tiny"](), token_condition=token_condition,
                                        residual_target=residual_target)
     if k_max is not None:
         try:
@@ -84,7 +101,11 @@ def train_world_model_command(
             model_config.validate()
         except ValueError as exc:
             raise ValueError(f"--k-max: {exc}") from None
-    run = train_world_model(latents, out, preset, config, model_config)
+    _echo_run(train_world_model(latents, out, preset or "tiny", config, model_config), flow_steps, shortcut_steps)
+
+
+def _echo_run(run: WorldModelRun, flow_steps: int, shortcut_steps: int) -> None:
+    """The one-line summary of a world-model run (rank 0 only)."""
     if run.checkpoint is not None:
         click.echo(f"{run.checkpoint}: loss {run.losses[0]:.4f} -> {run.losses[-1]:.4f} over {len(run.losses)} steps "
                    f"({flow_steps} flow matching + {shortcut_steps} shortcut forcing)")

@@ -35,7 +35,9 @@ class WorldModelTrainConfig:
     stage-2 sample draws d from the whole grid (``bootstrap_fraction`` 1.0), so every d > d_min sample gets the
     teacher target. kvfrans/shortcut-models choices: ``ema_decay`` 0.999 (EMA teacher), ``bootstrap_fraction``
     0.125 (the rest of the batch flow matching). ``batch_size`` is per process; ``bf16`` autocasts to bfloat16 on
-    the training device; ``device`` "auto" takes CUDA when available.
+    the training device; ``device`` "auto" takes CUDA when available. ``init`` starts from the weights of a world-model
+    checkpoint of the same model config instead of a fresh initialisation (the paper fine-tunes SF-WM from a trained
+    flow-matching model: ``flow_steps=0`` runs its shortcut stage alone); the optimiser starts afresh.
     """
 
     flow_steps: int = 50
@@ -50,6 +52,7 @@ class WorldModelTrainConfig:
     device: str = "auto"
     seed: int = 0
     threads: int = 2
+    init: str | None = None
 
     @property
     def steps(self) -> int:
@@ -93,6 +96,18 @@ def check_shapes(config: WorldModelConfig, latents: torch.Tensor) -> None:
     shape = (config.latent_tokens, config.latent_channels)
     if tuple(latents.shape[2:]) != shape:
         raise ValueError(f"--preset expects latents [L, C] = {list(shape)}, the shards hold {list(latents.shape[2:])}")
+
+
+def init_weights(path: str | Path, config: WorldModelConfig) -> dict[str, torch.Tensor]:
+    """The trained weights of world-model checkpoint ``path``; ValueError naming the checkpoint and the differing
+    model-config fields when it holds another model than ``config``."""
+    state = load_checkpoint(path)
+    theirs, ours = state["model_config"], config_to_dict(config)
+    differ = sorted(k for k in ours.keys() | theirs.keys() if theirs.get(k) != ours.get(k))
+    if differ:
+        raise ValueError(f"--init {path}: the checkpoint's model differs from the one to train in "
+                         + ", ".join(f"{k} ({theirs.get(k)!r} there, {ours.get(k)!r} here)" for k in differ))
+    return state["model"]
 
 
 def stage_at(step: int, train: WorldModelTrainConfig) -> str:
@@ -164,8 +179,11 @@ def train_world_model(
         clips = (in_memory_clips(latents_dir) if train.buffer_clips == 0
                  else streaming_clips(latents_dir, train.buffer_clips, train.seed))
         check_shapes(config, clips.latents)
-        # 2. Model (same initial weights on every rank), EMA teacher, DDP wrapper, optimiser.
-        model = WorldModel(config).to(ctx.device)
+        # 2. Model (same initial weights on every rank, or the init checkpoint's), EMA teacher, DDP wrapper, optimiser.
+        model = WorldModel(config)
+        if train.init is not None:
+            model.load_state_dict(init_weights(train.init, config))
+        model = model.to(ctx.device)
         teacher = None if train.ema_decay is None else ema_copy(model)
         objective = wrap(ShortcutObjective(model), ctx)
         optimiser = torch.optim.AdamW(model.parameters(), lr=train.learning_rate, weight_decay=train.weight_decay)
