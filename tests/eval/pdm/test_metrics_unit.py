@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import shapely
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -20,6 +21,7 @@ from scene_builders import NUM_FRAMES, TIMES_S, constant_speed, ego_states, make
 from eval.pdm import aggregate
 from eval.pdm.config import ScorerConfig
 from eval.pdm.inputs import StateIndex
+from eval.pdm.prepared import DrivableMap
 from eval.pdm.metrics import (
     ALL_HORIZONS_S,
     COMFORT_BOUND_NAMES,
@@ -373,12 +375,8 @@ def test_sparse_ego_areas_equal_dense_kernel():
     assert ml.any() and nd.any() and onc.any() and (~ml).any()
 
 
-def _box_map(lanes: list, area) -> "DrivableMap":
+def _box_map(lanes: list, area) -> DrivableMap:
     """A DrivableMap of lane polygons (all on route) and one drivable-area polygon, in that order."""
-    import shapely
-
-    from eval.pdm.prepared import DrivableMap
-
     polygons = np.array([*lanes, area], dtype=object)
     shapely.prepare(polygons)
     m = polygons.shape[0]
@@ -398,8 +396,6 @@ def test_multiple_lanes_after_two_lanes_are_touched(third, expected):
     # decides the flag by whether it holds all four corners. Corners (heading +x, centre (10, 3), 4 x 2 m):
     # FL (12, 4), RL (8, 4), RR (8, 2), FR (12, 2): A holds RR, FR; B holds FL, RL. NavSim: flag = corners in more
     # than one lane and no lane holding all four.
-    import shapely
-
     from eval.pdm.metrics import compute_ego_areas, points_in_map
 
     lane_a, lane_b = shapely.box(0, 0, 20, 3.5), shapely.box(0, 3.5, 20, 7)
