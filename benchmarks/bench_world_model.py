@@ -3,10 +3,11 @@
 Usage: python benchmarks/bench_world_model.py [--seeds 0 1] [--quick] [--bootstrap-fraction F] [--flow-steps N]
                                               [--shortcut-steps N] [--ema-decay D] [--train-scenes N]
                                               [--token-condition] [--residual-target]
-Synthetic scenes train a BEV autoencoder (one, shared by every seed) and, per seed, an SF-WM (stage 1 flow
-matching, stage 2 shortcut forcing, K_max = 16) and a plain flow-matching model of the same size and step budget
-(shortcut stage off, sampled with the d = d_min it was trained on), and SF-WM's starting point (its stage 1
-alone: the analogue of the paper's Epona baseline, reported beside the verdict). On held-out scenes each model imagines the 8
+Synthetic scenes train a BEV autoencoder (one, shared by every seed) and, per seed, a flow-matching starting point
+(stage 1, the analogue of the paper's Epona baseline, K_max = 16). From its weights (``--init``) two models train
+for the same number of steps on the same batches and noise: SF-WM (stage 2, shortcut forcing, as the paper
+fine-tunes Epona) and a plain flow-matching model (FM, more of stage 1, sampled with the d = d_min it was trained
+on): equal size and budget. On held-out scenes each model imagines the 8
 future frames autoregressively from the true history; reported: per-channel IoU of the decoded rasters against
 the ground-truth rasters (pooled over scenes and frames), latent MSE against the encoded truth, the autoencoder's
 own reconstruction IoU (the ceiling), a trivial model that holds frame 0's latent (the floor), and latency per
@@ -174,10 +175,10 @@ def main() -> None:
     parser.add_argument("--bootstrap-fraction", type=float, default=BenchConfig.bootstrap_fraction,
                         help="SF-WM stage 2: share of the batch with shortcut targets (kvfrans/shortcut-models: 0.25).")
     parser.add_argument("--flow-steps", type=int, default=None,
-                        help=f"Stage 1 (flow matching) steps, default {BenchConfig.flow_steps}.")
+                        help=f"Stage 1 (flow matching, the shared starting point) steps, default {BenchConfig.flow_steps}.")
     parser.add_argument("--shortcut-steps", type=int, default=None,
-                        help=f"Stage 2 (shortcut forcing) steps, default {BenchConfig.shortcut_steps}; the plain "
-                             f"flow-matching model trains the same total.")
+                        help=f"Stage 2 (shortcut forcing) steps from the starting point, default "
+                             f"{BenchConfig.shortcut_steps}; the plain flow-matching model trains as many more.")
     parser.add_argument("--token-condition", action="store_true",
                         help="Both models also add the condition's latent tokens to the velocity network's input.")
     parser.add_argument("--residual-target", action="store_true",
@@ -221,27 +222,30 @@ def main() -> None:
         # 3. Per seed: SF-WM (two stages) and plain flow matching with the same step budget; quality and latency.
         rows: dict[int, dict[str, Quality]] = {}
         latency: dict[int, dict[int, float]] = {}
-        train_s: dict[int, tuple[float, float]] = {}
+        train_s: dict[int, tuple[float, float, float]] = {}
         for seed in args.seeds:
             common = dict(batch_size=cfg.wm_batch, learning_rate=cfg.wm_learning_rate, seed=seed, threads=1, device="cpu")
+            # Stage 1, flow matching: the starting point (the analogue of the paper's Epona baseline), then from the
+            # same weights, batches and noise either stage 2 (SF-WM) or as many more flow-matching steps (FM).
             t0 = time.perf_counter()
-            sf = train_world_model(tmp / "latents", tmp / f"sf{seed}.pt", "tiny", WorldModelTrainConfig(
-                flow_steps=cfg.flow_steps, shortcut_steps=cfg.shortcut_steps, bootstrap_fraction=cfg.bootstrap_fraction,
-                ema_decay=cfg.ema_decay, **common), model_config).model
-            t1 = time.perf_counter()
-            fm = train_world_model(tmp / "latents", tmp / f"fm{seed}.pt", "tiny", WorldModelTrainConfig(
-                flow_steps=cfg.flow_steps + cfg.shortcut_steps, shortcut_steps=0, **common), model_config).model
-            train_s[seed] = (t1 - t0, time.perf_counter() - t1)
-            # The FM model SF-WM's stage 2 starts from (its stage 1 alone: same seed, same batches and noise), the
-            # analogue of the paper's Epona baseline; information beside the equal-budget FM above.
             start = train_world_model(tmp / "latents", tmp / f"start{seed}.pt", "tiny", WorldModelTrainConfig(
                 flow_steps=cfg.flow_steps, shortcut_steps=0, **common), model_config).model
+            t1 = time.perf_counter()
+            sf = train_world_model(tmp / "latents", tmp / f"sf{seed}.pt", "tiny", WorldModelTrainConfig(
+                flow_steps=0, shortcut_steps=cfg.shortcut_steps, bootstrap_fraction=cfg.bootstrap_fraction,
+                ema_decay=cfg.ema_decay, init=str(tmp / f"start{seed}.pt"), **common), model_config).model
+            t2 = time.perf_counter()
+            fm = train_world_model(tmp / "latents", tmp / f"fm{seed}.pt", "tiny", WorldModelTrainConfig(
+                flow_steps=cfg.shortcut_steps, shortcut_steps=0, init=str(tmp / f"start{seed}.pt"), **common),
+                model_config).model
+            train_s[seed] = (t1 - t0, t2 - t1, time.perf_counter() - t2)
             rows[seed], strips = {}, {}
             for steps in cfg.eval_steps:
                 rows[seed][f"SF-WM {steps}"], strips[f"SF-WM {steps}-step"] = evaluate(ae, sf, rasters, actions, steps, None)
             for steps in (1, cfg.k_max):
                 rows[seed][f"FM {steps}"], strips[f"FM {steps}-step"] = evaluate(ae, fm, rasters, actions, steps, d_min)
-            rows[seed]["FM start 1"] = evaluate(ae, start, rasters, actions, 1, d_min)[0]
+            for steps in (1, cfg.k_max):
+                rows[seed][f"FM start {steps}"] = evaluate(ae, start, rasters, actions, steps, d_min)[0]
             latency[seed] = latency_ms_per_frame(sf, ae, rasters, actions, cfg.latency_steps, cfg.latency_repeats)
             if seed == args.seeds[0]:
                 save_strip(rasters[0, 4:] > 0, strips["SF-WM 1-step"][0], args.strip,
@@ -253,9 +257,9 @@ def main() -> None:
     print(f"tiny preset, K_max {cfg.k_max}; {cfg.train_scenes} training / {cfg.test_scenes} held-out scenes; "
           f"autoencoder {cfg.ae_steps} steps at {cfg.ae_m_per_px} m/px, positive weight {cfg.ae_positive_weight} (loss "
           f"{ae_run.losses[0]:.3f} -> {ae_run.losses[-1]:.3f}); world models "
-          f"{cfg.flow_steps} flow + {cfg.shortcut_steps} shortcut steps, bootstrap fraction {cfg.bootstrap_fraction}, "
-          f"EMA teacher {cfg.ema_decay}, token condition {cfg.token_condition}, residual target {cfg.residual_target} "
-          f"(FM: {cfg.flow_steps + cfg.shortcut_steps} flow), batch {cfg.wm_batch}; one thread")
+          f"from a {cfg.flow_steps}-step flow-matching start, {cfg.shortcut_steps} more steps of shortcut forcing (SF-WM) "
+          f"or of flow matching (FM), bootstrap fraction {cfg.bootstrap_fraction}, EMA teacher {cfg.ema_decay}, token "
+          f"condition {cfg.token_condition}, residual target {cfg.residual_target}, batch {cfg.wm_batch}; one thread")
     print(f"autoencoder reconstruction IoU (ceiling): mean {np.nanmean(ceiling):.3f} ("
           + ", ".join(f"{n} {v:.3f}" for n, v in zip(BEV_CHANNELS, ceiling)) + ")")
     print()
@@ -266,19 +270,21 @@ def main() -> None:
         for name, quality in by_model.items():
             print(f"| {seed} | {name} | {iou_cells(quality)} | {quality.latent_mse:.4f} |")
     print()
-    print("| seed | SF 1-step / SF 16-step IoU | SF 1-step / FM 1-step IoU | SF 1-step / FM-start 1-step IoU | ms/frame at " +
-          ", ".join(str(s) for s in cfg.latency_steps) + " steps | latency ratios vs 1 step | train s (SF, FM) |")
-    print("|---|---|---|---|---|---|---|")
+    print("| seed | SF 1-step / SF 16-step IoU | SF 1-step / FM 1-step IoU | FM 16-step / FM 1-step IoU (headroom) | "
+          "SF 1-step / FM-start 1-step IoU | ms/frame at " + ", ".join(str(s) for s in cfg.latency_steps)
+          + " steps | latency ratios vs 1 step | train s (start, SF stage 2, FM) |")
+    print("|---|---|---|---|---|---|---|---|")
     verdicts = []
     for seed, by_model in rows.items():
         one, full, fm_one = by_model["SF-WM 1"].mean_iou, by_model[f"SF-WM {cfg.k_max}"].mean_iou, by_model["FM 1"].mean_iou
         lat = latency[seed]
         ratios = {s: ratio(lat[s], lat[1]) for s in cfg.latency_steps}
         start_one = by_model["FM start 1"].mean_iou
-        print(f"| {seed} | {ratio(one, full):.3f} | {ratio(one, fm_one):.3f} | {ratio(one, start_one):.3f} | "
+        headroom = ratio(by_model[f"FM {cfg.k_max}"].mean_iou, fm_one)
+        print(f"| {seed} | {ratio(one, full):.3f} | {ratio(one, fm_one):.3f} | {headroom:.3f} | {ratio(one, start_one):.3f} | "
               + " / ".join(f"{lat[s]:.1f}" for s in cfg.latency_steps)
               + " | " + " / ".join(f"{ratios[s]:.1f}x" for s in cfg.latency_steps)
-              + f" | {train_s[seed][0]:.0f}, {train_s[seed][1]:.0f} |")
+              + " | " + ", ".join(f"{v:.0f}" for v in train_s[seed]) + " |")
         verdicts.append((seed, ratio(one, full) >= MIN_ONE_STEP_IOU_FRACTION,
                          ratio(one, fm_one) >= MIN_ONE_STEP_GAIN_OVER_FM,
                          ratios[cfg.k_max] >= MIN_LATENCY_RATIO_16))

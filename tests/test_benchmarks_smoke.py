@@ -36,7 +36,8 @@ def test_world_model_benchmark_quick_prints_its_verdicts_and_leaves_the_strip_al
     strip = REPO_ROOT / "benchmarks" / "results" / "world_model_strip.png"
     before = strip.read_bytes() if strip.is_file() else None
     out = _run("bench_world_model.py", "--quick", "--seeds", "0")
-    assert "| 0 | FM start 1 |" in out and "SF 1-step / FM-start 1-step IoU" in out
+    assert "| 0 | FM start 1 |" in out and "| 0 | FM start 16 |" in out and "SF 1-step / FM-start 1-step IoU" in out
+    assert "FM 16-step / FM 1-step IoU (headroom)" in out and "from a 3-step flow-matching start" in out
     assert "seed 0: 1-step within 10% of 16-step:" in out and "16-step >= 8x 1-step latency:" in out
     assert (strip.read_bytes() if strip.is_file() else None) == before  # --quick writes its strip elsewhere
 
