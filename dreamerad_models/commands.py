@@ -11,9 +11,9 @@ import click
 from dreamerad_models import autoencoder, world_model
 from dreamerad_models.commands_reward import reward_model_command
 from dreamerad_models.commands_rl import grpo_command, sft_command
-from dreamerad_models.train_autoencoder import AutoencoderTrainConfig, encode_latents, train_autoencoder
 from dreamerad_models.checkpoint import load_checkpoint
-from dreamerad_models.train_world_model import WorldModelRun, WorldModelTrainConfig, train_world_model
+from dreamerad_models.train_autoencoder import AutoencoderTrainConfig, encode_latents, train_autoencoder
+from dreamerad_models.train_world_model import WorldModelTrainConfig, train_world_model
 from dreamerad_models.world_model import config_from_dict
 
 _PATH = click.Path(path_type=Path)
@@ -90,22 +90,17 @@ def train_world_model_command(
         if given:
             raise click.UsageError(f"--init {init} takes the model from the checkpoint; drop {', '.join(given)}")
         model_config = config_from_dict(load_checkpoint(init)["model_config"])
-        run = train_world_model(latents, out, "tiny", config, model_config)
-        _echo_run(run, flow_steps, shortcut_steps)
-        return
-    model_config = dataclasses.replace(world_model.PRESETS[preset or "tiny"](), token_condition=token_condition,
-                                       residual_target=residual_target)
-    if k_max is not None:
-        try:
-            model_config = dataclasses.replace(model_config, max_steps=k_max)
-            model_config.validate()
-        except ValueError as exc:
-            raise ValueError(f"--k-max: {exc}") from None
-    _echo_run(train_world_model(latents, out, preset or "tiny", config, model_config), flow_steps, shortcut_steps)
-
-
-def _echo_run(run: WorldModelRun, flow_steps: int, shortcut_steps: int) -> None:
-    """The one-line summary of a world-model run (rank 0 only)."""
+    else:
+        model_config = dataclasses.replace(world_model.PRESETS[preset or "tiny"](), token_condition=token_condition,
+                                           residual_target=residual_target)
+        if k_max is not None:
+            try:
+                model_config = dataclasses.replace(model_config, max_steps=k_max)
+                model_config.validate()
+            except ValueError as exc:
+                raise ValueError(f"--k-max: {exc}") from None
+    # model_config is the model trained; the preset argument only matters when none is given.
+    run = train_world_model(latents, out, preset or "tiny", config, model_config)
     if run.checkpoint is not None:
         click.echo(f"{run.checkpoint}: loss {run.losses[0]:.4f} -> {run.losses[-1]:.4f} over {len(run.losses)} steps "
                    f"({flow_steps} flow matching + {shortcut_steps} shortcut forcing)")
