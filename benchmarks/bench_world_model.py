@@ -1,7 +1,7 @@
 """World-model quality and latency, tiny preset: SF-WM (two stages) against plain flow matching, 1 .. 16 steps.
 
 Usage: python benchmarks/bench_world_model.py [--seeds 0 1] [--quick] [--bootstrap-fraction F] [--flow-steps N]
-                                              [--shortcut-steps N] [--ema-decay D] [--train-scenes N]
+                                              [--shortcut-steps N] [--finetune-lr LR] [--ema-decay D] [--train-scenes N]
                                               [--token-condition] [--residual-target]
 Synthetic scenes train a BEV autoencoder (one, shared by every seed) and, per seed, a flow-matching starting point
 (stage 1, the analogue of the paper's Epona baseline, K_max = 16). From its weights (``--init``) two models train
@@ -74,6 +74,7 @@ class BenchConfig:
     residual_target: bool = False  # WorldModelConfig.residual_target (the flow generates the next frame itself)
     wm_batch: int = 16
     wm_learning_rate: float = 1e-3
+    finetune_learning_rate: float | None = None  # SF-WM's stage 2 and FM's continuation; None: wm_learning_rate
     k_max: int = 16
     eval_steps: tuple[int, ...] = (1, 2, 4, 16)
     latency_steps: tuple[int, ...] = (1, 4, 16)
@@ -179,6 +180,9 @@ def main() -> None:
     parser.add_argument("--shortcut-steps", type=int, default=None,
                         help=f"Stage 2 (shortcut forcing) steps from the starting point, default "
                              f"{BenchConfig.shortcut_steps}; the plain flow-matching model trains as many more.")
+    parser.add_argument("--finetune-lr", type=float, default=None,
+                        help=f"Learning rate of both continuations from the start (SF-WM's stage 2, FM's further "
+                             f"steps); default the start's, {BenchConfig.wm_learning_rate} (the paper fine-tunes at 3e-5).")
     parser.add_argument("--token-condition", action="store_true",
                         help="Both models also add the condition's latent tokens to the velocity network's input.")
     parser.add_argument("--residual-target", action="store_true",
@@ -195,7 +199,10 @@ def main() -> None:
     for name, value in overrides.items():
         if value is not None and value < 1:  # SF-WM needs both stages, and training needs scenes
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
+    if args.finetune_lr is not None and args.finetune_lr <= 0:
+        parser.error(f"--finetune-lr must be > 0, got {args.finetune_lr}")
     cfg = dataclasses.replace(QUICK if args.quick else BenchConfig(), bootstrap_fraction=args.bootstrap_fraction,
+                              finetune_learning_rate=args.finetune_lr,
                               ema_decay=args.ema_decay, token_condition=args.token_condition,
                               residual_target=args.residual_target,
                               **{k: v for k, v in overrides.items() if v is not None})
@@ -218,6 +225,7 @@ def main() -> None:
         model_config = dataclasses.replace(tiny(), max_steps=cfg.k_max, token_condition=cfg.token_condition,
                                            residual_target=cfg.residual_target)
         d_min = 1.0 / cfg.k_max
+        finetune_lr = cfg.finetune_learning_rate or cfg.wm_learning_rate
         setup_s = time.perf_counter() - started
         # 3. Per seed: SF-WM (two stages) and plain flow matching with the same step budget; quality and latency.
         rows: dict[int, dict[str, Quality]] = {}
@@ -225,6 +233,7 @@ def main() -> None:
         train_s: dict[int, tuple[float, float, float]] = {}
         for seed in args.seeds:
             common = dict(batch_size=cfg.wm_batch, learning_rate=cfg.wm_learning_rate, seed=seed, threads=1, device="cpu")
+            tuned = dict(common, learning_rate=finetune_lr)
             # Stage 1, flow matching: the starting point (the analogue of the paper's Epona baseline), then from the
             # same weights, batches and noise either stage 2 (SF-WM) or as many more flow-matching steps (FM).
             t0 = time.perf_counter()
@@ -233,10 +242,10 @@ def main() -> None:
             t1 = time.perf_counter()
             sf = train_world_model(tmp / "latents", tmp / f"sf{seed}.pt", "tiny", WorldModelTrainConfig(
                 flow_steps=0, shortcut_steps=cfg.shortcut_steps, bootstrap_fraction=cfg.bootstrap_fraction,
-                ema_decay=cfg.ema_decay, init=str(tmp / f"start{seed}.pt"), **common), model_config).model
+                ema_decay=cfg.ema_decay, init=str(tmp / f"start{seed}.pt"), **tuned), model_config).model
             t2 = time.perf_counter()
             fm = train_world_model(tmp / "latents", tmp / f"fm{seed}.pt", "tiny", WorldModelTrainConfig(
-                flow_steps=cfg.shortcut_steps, shortcut_steps=0, init=str(tmp / f"start{seed}.pt"), **common),
+                flow_steps=cfg.shortcut_steps, shortcut_steps=0, init=str(tmp / f"start{seed}.pt"), **tuned),
                 model_config).model
             train_s[seed] = (t1 - t0, t2 - t1, time.perf_counter() - t2)
             rows[seed], strips = {}, {}
@@ -257,9 +266,10 @@ def main() -> None:
     print(f"tiny preset, K_max {cfg.k_max}; {cfg.train_scenes} training / {cfg.test_scenes} held-out scenes; "
           f"autoencoder {cfg.ae_steps} steps at {cfg.ae_m_per_px} m/px, positive weight {cfg.ae_positive_weight} (loss "
           f"{ae_run.losses[0]:.3f} -> {ae_run.losses[-1]:.3f}); world models "
-          f"from a {cfg.flow_steps}-step flow-matching start, {cfg.shortcut_steps} more steps of shortcut forcing (SF-WM) "
-          f"or of flow matching (FM), bootstrap fraction {cfg.bootstrap_fraction}, EMA teacher {cfg.ema_decay}, token "
-          f"condition {cfg.token_condition}, residual target {cfg.residual_target}, batch {cfg.wm_batch}; one thread")
+          f"from a {cfg.flow_steps}-step flow-matching start (lr {cfg.wm_learning_rate:g}), {cfg.shortcut_steps} more "
+          f"steps of shortcut forcing (SF-WM) or of flow matching (FM) at lr {finetune_lr:g}, bootstrap "
+          f"fraction {cfg.bootstrap_fraction}, EMA teacher {cfg.ema_decay}, token condition {cfg.token_condition}, "
+          f"residual target {cfg.residual_target}, batch {cfg.wm_batch}; one thread")
     print(f"autoencoder reconstruction IoU (ceiling): mean {np.nanmean(ceiling):.3f} ("
           + ", ".join(f"{n} {v:.3f}" for n, v in zip(BEV_CHANNELS, ceiling)) + ")")
     print()
