@@ -227,7 +227,7 @@ def main() -> None:
         d_min = 1.0 / cfg.k_max
         finetune_lr = cfg.finetune_learning_rate or cfg.wm_learning_rate
         setup_s = time.perf_counter() - started
-        # 3. Per seed: SF-WM (two stages) and plain flow matching with the same step budget; quality and latency.
+        # 3. Per seed: a flow-matching start, then SF-WM and plain flow matching from it; quality and latency.
         rows: dict[int, dict[str, Quality]] = {}
         latency: dict[int, dict[int, float]] = {}
         train_s: dict[int, tuple[float, float, float]] = {}
