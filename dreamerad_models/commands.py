@@ -11,10 +11,8 @@ import click
 from dreamerad_models import autoencoder, world_model
 from dreamerad_models.commands_reward import reward_model_command
 from dreamerad_models.commands_rl import grpo_command, sft_command
-from dreamerad_models.checkpoint import load_checkpoint
 from dreamerad_models.train_autoencoder import AutoencoderTrainConfig, encode_latents, train_autoencoder
 from dreamerad_models.train_world_model import WorldModelTrainConfig, train_world_model
-from dreamerad_models.world_model import config_from_dict
 
 _PATH = click.Path(path_type=Path)
 
@@ -89,7 +87,7 @@ def train_world_model_command(
                  if value]
         if given:
             raise click.UsageError(f"--init {init} takes the model from the checkpoint; drop {', '.join(given)}")
-        model_config = config_from_dict(load_checkpoint(init)["model_config"])
+        model_config = None  # the trainer takes the checkpoint's
     else:
         model_config = dataclasses.replace(world_model.PRESETS[preset or "tiny"](), token_condition=token_condition,
                                            residual_target=residual_target)
@@ -99,7 +97,7 @@ def train_world_model_command(
                 model_config.validate()
             except ValueError as exc:
                 raise ValueError(f"--k-max: {exc}") from None
-    # model_config is the model trained; the preset argument only matters when none is given.
+    # The preset name matters only when neither --init nor a model config is given.
     run = train_world_model(latents, out, preset or "tiny", config, model_config)
     if run.checkpoint is not None:
         click.echo(f"{run.checkpoint}: loss {run.losses[0]:.4f} -> {run.losses[-1]:.4f} over {len(run.losses)} steps "

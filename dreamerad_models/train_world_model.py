@@ -98,16 +98,19 @@ def check_shapes(config: WorldModelConfig, latents: torch.Tensor) -> None:
         raise ValueError(f"--preset expects latents [L, C] = {list(shape)}, the shards hold {list(latents.shape[2:])}")
 
 
-def init_weights(path: str | Path, config: WorldModelConfig) -> dict[str, torch.Tensor]:
-    """The trained weights of world-model checkpoint ``path``; ValueError naming the checkpoint and the differing
-    model-config fields when it holds another model than ``config``."""
+def init_state(path: str | Path, config: WorldModelConfig | None) -> tuple[WorldModelConfig, dict[str, torch.Tensor]]:
+    """(model config, trained weights) of world-model checkpoint ``path``, read once. ``config`` None takes the
+    checkpoint's config; otherwise it must equal it (ValueError naming the checkpoint and each differing field)."""
     state = load_checkpoint(path)
-    theirs, ours = state["model_config"], config_to_dict(config)
+    theirs = state["model_config"]
+    if config is None:
+        return config_from_dict(theirs), state["model"]
+    ours = config_to_dict(config)
     differ = sorted(k for k in ours.keys() | theirs.keys() if theirs.get(k) != ours.get(k))
     if differ:
         raise ValueError(f"--init {path}: the checkpoint's model differs from the one to train in "
                          + ", ".join(f"{k} ({theirs.get(k)!r} there, {ours.get(k)!r} here)" for k in differ))
-    return state["model"]
+    return config, state["model"]
 
 
 def stage_at(step: int, train: WorldModelTrainConfig) -> str:
@@ -161,8 +164,9 @@ def train_world_model(
     model_config: WorldModelConfig | None = None,
     context: DistributedContext | None = None,
 ) -> WorldModelRun:
-    """Train the ``preset`` SF-WM (or ``model_config``) on ``latents_dir``: ``train.flow_steps`` flow-matching steps,
-    then ``train.shortcut_steps`` shortcut-forcing steps; rank 0 saves ``out``; returns the losses.
+    """Train the ``preset`` SF-WM (or ``model_config``; with ``train.init``, the checkpoint's model) on
+    ``latents_dir``: ``train.flow_steps`` flow-matching steps, then ``train.shortcut_steps`` shortcut-forcing steps;
+    rank 0 saves ``out``; returns the losses.
 
     ``context`` defaults to ``init_from_env(train.device)`` (torchrun's environment, or one process)."""
     if preset not in PRESETS:
@@ -175,14 +179,17 @@ def train_world_model(
     generator = noise_generator(train.seed, ctx.rank)
     try:
         # 1. Data on the host: every clip, or a shuffle buffer streamed from the shards (same on every rank).
-        config = PRESETS[preset]() if model_config is None else model_config
+        if train.init is None:
+            config, weights = (PRESETS[preset]() if model_config is None else model_config), None
+        else:  # the checkpoint's model (model_config, when given, must be it) and its trained weights
+            config, weights = init_state(train.init, model_config)
         clips = (in_memory_clips(latents_dir) if train.buffer_clips == 0
                  else streaming_clips(latents_dir, train.buffer_clips, train.seed))
         check_shapes(config, clips.latents)
         # 2. Model (same initial weights on every rank, or the init checkpoint's), EMA teacher, DDP wrapper, optimiser.
         model = WorldModel(config)
-        if train.init is not None:
-            model.load_state_dict(init_weights(train.init, config))
+        if weights is not None:
+            model.load_state_dict(weights)
         model = model.to(ctx.device)
         teacher = None if train.ema_decay is None else ema_copy(model)
         objective = wrap(ShortcutObjective(model), ctx)

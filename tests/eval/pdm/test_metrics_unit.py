@@ -21,7 +21,6 @@ from scene_builders import NUM_FRAMES, TIMES_S, constant_speed, ego_states, make
 from eval.pdm import aggregate
 from eval.pdm.config import ScorerConfig
 from eval.pdm.inputs import StateIndex
-from eval.pdm.prepared import DrivableMap
 from eval.pdm.metrics import (
     ALL_HORIZONS_S,
     COMFORT_BOUND_NAMES,
@@ -34,7 +33,7 @@ from eval.pdm.metrics import (
     score_states,
     two_frame_extended_comfort,
 )
-from eval.pdm.prepared import history_padding
+from eval.pdm.prepared import DrivableMap, history_padding
 
 CFG = ScorerConfig()
 
