@@ -14,6 +14,8 @@ REPO_ROOT = TESTS_DIR.parent
 SHARED_DIR = REPO_ROOT.parent / "shared"
 GOLDEN_DEV = SHARED_DIR / "golden" / "navsim_pdm_dev.jsonl.gz"
 NAVSIM_FIXTURES = SHARED_DIR / "fixtures" / "navsim"
+#: NavSim logs, nuPlan maps and what NavSim's real metric caching and scoring wrote from them.
+NAVSIM_LOGS_FIXTURES = SHARED_DIR / "fixtures" / "navsim_logs"
 
 if str(TESTS_DIR) not in sys.path:
     sys.path.insert(0, str(TESTS_DIR))
@@ -40,3 +42,17 @@ def golden_dev_path() -> Path:
     if not GOLDEN_DEV.is_file():
         pytest.skip(f"golden vectors not found at ../shared/golden ({GOLDEN_DEV.name})")
     return GOLDEN_DEV
+
+
+@pytest.fixture(scope="session")
+def navsim_logs_scenes(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Scene shards imported once from the metric caches NavSim's own caching wrote (skipped, a failure in CI, when
+    the shared material is absent)."""
+    from dreamerad_data.commands.importers import import_navsim_cache
+
+    cache = NAVSIM_LOGS_FIXTURES / "metric_cache"
+    if not (cache / "metadata").is_dir():
+        pytest.skip(f"NavSim log fixtures not found at ../shared/fixtures/navsim_logs ({cache.name})")
+    out = tmp_path_factory.mktemp("navsim_logs") / "scenes"
+    import_navsim_cache(cache, out, progress=False)
+    return out

@@ -11,8 +11,15 @@ from pathlib import Path
 import click
 from tqdm import tqdm
 
-from dreamerad_data.importers.navsim import IMPORTER, BadEntry, CacheError, import_entry, read_cache_index
-from dreamerad_data.scene import SPLITS
+from dreamerad_data.importers.navsim import (
+    IMPORTER,
+    BadEntry,
+    CacheError,
+    import_log,
+    log_groups,
+    read_cache_index,
+)
+from dreamerad_data.scene import SPLITS, Scene
 from dreamerad_data.scene_shards import scene_writer
 from dreamerad_data.shards import prepare_output_directory
 
@@ -65,19 +72,17 @@ def import_navsim_cache(
     written = 0
     with scene_writer(directory, config, shard_size) as writer:
         bar = tqdm(
-            index.entries, desc="import navsim-cache", unit="scene", disable=not progress, mininterval=0.5
+            total=len(index.entries), desc="import navsim-cache", unit="scene", disable=not progress, mininterval=0.5
         )
-        for entry in bar:
-            bar.set_postfix_str(entry.token, refresh=False)
-            try:
-                scene = import_entry(entry, split)
-            except CacheError as exc:
-                if not skip_bad:
-                    raise
-                bad.append(BadEntry.from_error(exc))
-                continue
-            writer.write(scene)
-            written += 1
+        for entries in log_groups(index.entries):
+            bar.set_postfix_str(entries[0].log_name, refresh=False)
+            for item in import_log(entries, split, skip_bad):
+                if isinstance(item, Scene):
+                    writer.write(item)
+                    written += 1
+                else:
+                    bad.append(item)
+            bar.update(len(entries))
         bar.close()
     return ImportResult(directory, written, len(writer.manifest.shards), tuple(bad))
 

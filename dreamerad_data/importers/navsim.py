@@ -9,8 +9,9 @@ The field mapping MetricCache -> Scene is documented in ``docs/navsim_import.md`
 from __future__ import annotations
 
 import csv
+import dataclasses
 import lzma
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path, PurePath, PurePosixPath, PureWindowsPath
 from typing import Any
@@ -20,6 +21,7 @@ import numpy as np
 from dreamerad_data.importers import navsim_objects as no
 from dreamerad_data.importers import unpickle as up
 from dreamerad_data.scene import SPLITS, Provenance, Scene, SceneIdentity
+from eval.pdm.frame_pairs import adjacent_frames
 from eval.pdm.inputs import (
     FRAME_INTERVAL_US,
     AgentTracks,
@@ -45,6 +47,8 @@ PAST_DETECTION_STEP_US = 500_000
 #: What non-red frames of a red-light connector are set to: the cache only says "not red" (see the docs).
 NOT_RED_STATUS = TrafficLightStatus.UNKNOWN
 IMPORTER = "dreamerad_data.importers.navsim"
+#: Provenance tag of a scene imported from a cache of NavSim scene type SYNTHETIC (never paired for EC).
+SYNTHETIC_FRAME_TAG = "navsim_synthetic_frame"
 
 
 class CacheError(ValueError):
@@ -374,7 +378,7 @@ def _convert(cache: Any, entry: CacheEntry, split: str) -> Scene:
             source="navsim_cache",
             generator=IMPORTER,
             seed=None,
-            tags=(),
+            tags=(SYNTHETIC_FRAME_TAG,) if scene_type == "SYNTHETIC" else (),
             description=f"NavSim metric cache, map {map_name}, scene type {scene_type}",
         ),
     )
@@ -388,10 +392,50 @@ def import_entry(entry: CacheEntry, split: str = "test") -> Scene:
     return metric_cache_to_scene(load_metric_cache(entry.path, entry.token), entry, split)
 
 
+def link_previous_frames(scenes: Sequence[Scene]) -> list[Scene]:
+    """``scenes`` with ``identity.previous_token`` set as NavSim's one-stage scoring pairs frames for EC
+    (``eval.pdm.frame_pairs``): the previous ORIGINAL frame of the same log among ``scenes`` when it started less
+    than 0.55 s earlier, else None. A frame whose predecessor is not among ``scenes`` (a missing or bad cache)
+    is left unpaired, as NavSim leaves it."""
+    original = [s for s in scenes if SYNTHETIC_FRAME_TAG not in s.provenance.tags]
+    pairs = adjacent_frames(
+        [s.token for s in original], [s.identity.log_name for s in original], [s.identity.timestamp_us for s in original]
+    )
+    linked = []
+    for scene in scenes:
+        pair = pairs.get(scene.token)
+        previous = pair.previous if pair else None
+        linked.append(dataclasses.replace(scene, identity=dataclasses.replace(scene.identity, previous_token=previous)))
+    return linked
+
+
+def log_groups(entries: Sequence[CacheEntry]) -> list[list[CacheEntry]]:
+    """Index entries grouped by log: logs in order of first appearance, each log's entries in index order."""
+    groups: dict[str, list[CacheEntry]] = {}
+    for entry in entries:
+        groups.setdefault(entry.log_name, []).append(entry)
+    return list(groups.values())
+
+
+def import_log(entries: Sequence[CacheEntry], split: str = "test", skip_bad: bool = False) -> list[Scene | BadEntry]:
+    """The entries of one log as Scenes with their EC links (``link_previous_frames``), in index order; a bad entry
+    raises CacheError, or with ``skip_bad`` takes its place as a BadEntry."""
+    items: list[Scene | BadEntry] = []
+    for entry in entries:
+        try:
+            items.append(import_entry(entry, split))
+        except CacheError as exc:
+            if not skip_bad:
+                raise
+            items.append(BadEntry.from_error(exc))
+    linked = iter(link_previous_frames([item for item in items if isinstance(item, Scene)]))
+    return [next(linked) if isinstance(item, Scene) else item for item in items]
+
+
 def iter_cache(
     cache_dir: str | Path, split: str = "test", skip_bad: bool = False
 ) -> Iterator[Scene | BadEntry]:
-    """Yield a Scene per index entry in index order, then one BadEntry per unlisted file on disk.
+    """Yield a Scene per index entry, log by log (``log_groups``), then one BadEntry per unlisted file on disk.
 
     Without ``skip_bad`` the first problem raises CacheError (an unlisted file before anything is read); with it
     every problem is yielded as a BadEntry (never dropped silently). Unlisted files are never imported.
@@ -405,17 +449,12 @@ def iter_cache(
     ]
     if unlisted and not skip_bad:
         raise unlisted[0]
-    for entry in index.entries:
-        try:
-            yield import_entry(entry, split)
-        except CacheError as exc:
-            if not skip_bad:
-                raise
-            yield BadEntry.from_error(exc)
+    for entries in log_groups(index.entries):
+        yield from import_log(entries, split, skip_bad)
     for error in unlisted:
         yield BadEntry.from_error(error)
 
 
 def import_cache(cache_dir: str | Path, split: str = "test") -> list[Scene]:
-    """Every scene of a cache folder, in index order (CacheError on the first problem)."""
+    """Every scene of a cache folder, log by log (CacheError on the first problem)."""
     return [item for item in iter_cache(cache_dir, split) if isinstance(item, Scene)]

@@ -1,9 +1,11 @@
 """Evaluate a submission on a scene set: check it, pair frames for EC, score every token in a process pool.
 
-EC follows NavSim's one-stage script: a frame is scored with the plan made 0.5 s earlier when its previous frame
-(``identity.previous_token``) is in the scene set and the submission covers both; otherwise EC is NaN and the score
-is the /14 formula. Only stage-1 scenes are scored unless ``two_stage``; stage-2 scenes (``identity.stage == 2``)
-then use the submission's second-stage trajectories.
+EC follows NavSim's one-stage script (``infer_start_adjacent_mapping``, ``eval.pdm.frame_pairs``): of the stage-1
+frames the submission covers (NavSim's ORIGINAL frames; scenes tagged as NavSim SYNTHETIC frames are left out),
+grouped by log and sorted by start time, a frame is scored with the plan of the frame before it when the two start
+less than 0.55 s apart; otherwise EC is NaN and the score is the /14 formula. Only stage-1 scenes are scored unless
+``two_stage``; stage-2 scenes (``identity.stage == 2``) then use the submission's second-stage trajectories, and a
+stage-2 frame takes its EC from its ``identity.previous_token`` frame 0.5 s earlier.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from dreamerad_data.importers.navsim import SYNTHETIC_FRAME_TAG
 from dreamerad_data.scene_shards import iter_scene_tables, open_scene_shards, read_scenes
 from eval.leaderboard.checks import (
     DEFAULT_CHECK,
@@ -29,13 +32,16 @@ from eval.leaderboard.checks import (
 )
 from eval.leaderboard.raw import RawSubmission, read_raw
 from eval.leaderboard.scoring import ScoreTask, TokenScore, score_batch, score_task
+from eval.pdm.frame_pairs import FramePair, adjacent_frames
 from eval.pdm.inputs import EgoStates
 
 #: Largest start-time gap of an EC pair [us] (NavSim's ``time_gap_threshold`` 0.55 s).
 MAX_PREVIOUS_GAP_US = 550_000
 #: Tasks per worker call.
 BATCH_SIZE = 4
-_INDEX_COLUMNS = ["token", "timestamp_us", "previous_token", "stage", "parent_token", "ego_initial_state"]
+_INDEX_COLUMNS = [
+    "token", "log_name", "timestamp_us", "previous_token", "stage", "parent_token", "tags", "ego_initial_state",
+]  # fmt: skip
 
 
 class SubmissionRefused(ValueError):
@@ -50,13 +56,16 @@ class SubmissionRefused(ValueError):
 
 @dataclass(frozen=True)
 class SceneEntry:
-    """What evaluation needs of a scene before reading it: stage, links and the initial ego state."""
+    """What evaluation needs of a scene before reading it: log, time, stage, links, whether it is a NavSim
+    SYNTHETIC frame, and the initial ego state."""
 
     token: str
+    log_name: str
     timestamp_us: int
     stage: int
     previous_token: str | None
     parent_token: str | None
+    synthetic: bool
     initial_state: np.ndarray
 
 
@@ -115,8 +124,9 @@ def read_scene_index(directory: str | Path) -> SceneIndex:
         columns = {name: table.column(name).to_pylist() for name in _INDEX_COLUMNS}
         for i, token in enumerate(columns["token"]):
             entries[token] = SceneEntry(
-                token, int(columns["timestamp_us"][i]), int(columns["stage"][i] or 1), columns["previous_token"][i],
-                columns["parent_token"][i], np.asarray(columns["ego_initial_state"][i], dtype=np.float64),
+                token, columns["log_name"][i], int(columns["timestamp_us"][i]), int(columns["stage"][i] or 1),
+                columns["previous_token"][i], columns["parent_token"][i], SYNTHETIC_FRAME_TAG in columns["tags"][i],
+                np.asarray(columns["ego_initial_state"][i], dtype=np.float64),
             )
     digest = hashlib.sha256("".join(f"{s.file}:{s.sha256};" for s in manifest.shards).encode()).hexdigest()
     return SceneIndex(entries, digest[:16])
@@ -136,21 +146,39 @@ def expected_tokens(index: SceneIndex, two_stage: bool) -> dict[int, frozenset[s
     return {1: index.tokens(1), 2: index.tokens(2) if two_stage else frozenset()}
 
 
-def _previous(index: SceneIndex, entry: SceneEntry, poses: Mapping[str, np.ndarray]) -> tuple[EgoStates, np.ndarray] | None:
-    """The previous frame's initial state and plan when both frames are in the scene set and the submission and
-    the previous frame started at most 0.55 s earlier (NavSim's ``infer_start_adjacent_mapping``)."""
-    prev = entry.previous_token
-    if not prev or prev not in index.entries or prev not in poses or entry.token not in poses:
-        return None
+def frame_pairs(index: SceneIndex, poses: Mapping[str, np.ndarray]) -> dict[str, FramePair]:
+    """EC pairs of the stage-1 frames: NavSim's adjacency rule over the ORIGINAL frames the submission covers."""
+    scored = [e for e in index.entries.values() if e.stage == 1 and not e.synthetic and e.token in poses]
+    return adjacent_frames([e.token for e in scored], [e.log_name for e in scored], [e.timestamp_us for e in scored])
+
+
+def _previous(
+    index: SceneIndex, entry: SceneEntry, poses: Mapping[str, np.ndarray], pairs: Mapping[str, FramePair]
+) -> tuple[EgoStates, np.ndarray, float | None] | None:
+    """The previous frame's initial state, plan and start-time gap [s] for EC: a stage-1 frame's pair in ``pairs``;
+    a stage-2 frame's ``previous_token`` frame when both are covered and it started at most 0.55 s earlier."""
+    if entry.stage == 1:
+        pair = pairs.get(entry.token)
+        if pair is None:
+            return None
+        prev, gap_s = pair.previous, pair.gap_s
+    else:
+        prev, gap_s = entry.previous_token, None
+        if not prev or prev not in index.entries or prev not in poses or entry.token not in poses:
+            return None
+        if not 0 < entry.timestamp_us - index.entries[prev].timestamp_us <= MAX_PREVIOUS_GAP_US:
+            return None
     previous = index.entries[prev]
-    if not 0 < entry.timestamp_us - previous.timestamp_us <= MAX_PREVIOUS_GAP_US:
-        return None
     initial = EgoStates(np.array([previous.timestamp_us], dtype=np.int64), previous.initial_state[None].copy())
-    return initial, poses[prev]
+    return initial, poses[prev], gap_s
 
 
 def _tasks(
-    directory: Path, index: SceneIndex, poses: Mapping[int, Mapping[str, np.ndarray]], options: EvaluateOptions
+    directory: Path,
+    index: SceneIndex,
+    poses: Mapping[int, Mapping[str, np.ndarray]],
+    pairs: Mapping[str, FramePair],
+    options: EvaluateOptions,
 ) -> Iterator[ScoreTask]:
     for scene in read_scenes(directory):
         entry = index.entries[scene.token]
@@ -159,11 +187,11 @@ def _tasks(
         stage_poses = poses[entry.stage]
         if scene.token not in stage_poses:
             continue
-        previous = _previous(index, entry, stage_poses)
+        previous = _previous(index, entry, stage_poses, pairs)
         # NavSim filters ORIGINAL frames only; stage-2 follow-ups are synthetic frames (SceneFrameType.SYNTHETIC).
-        human_filter = options.human_filter and entry.stage != 2
+        human_filter = options.human_filter and entry.stage != 2 and not entry.synthetic
         yield ScoreTask(scene.token, entry.stage, scene.inputs, stage_poses[scene.token], human_filter,
-                        *(previous if previous else (None, None)))
+                        *(previous if previous else (None, None, None)))
 
 
 def _batches(tasks: Iterator[ScoreTask], size: int) -> Iterator[list[ScoreTask]]:
@@ -218,7 +246,8 @@ def evaluate(scenes: str | Path, submission: str | Path, options: EvaluateOption
     poses = {stage: scorable_poses(raw, report, stage) for stage in (1, 2)}
     wanted = expected_tokens(index, options.two_stage)
     total = sum(len(wanted[s] & poses[s].keys()) for s in (1, 2))
-    done = _run(_tasks(directory, index, poses, options), total, options.workers, options.progress)
+    pairs = frame_pairs(index, poses[1])
+    done = _run(_tasks(directory, index, poses, pairs, options), total, options.workers, options.progress)
     ordered: list[TokenScore] = []
     ec_tokens: set[str] = set()
     for stage in (1, 2):
@@ -229,7 +258,7 @@ def evaluate(scenes: str | Path, submission: str | Path, options: EvaluateOption
             if result is None:
                 problems = [p.kind for p in report.problems if p.token == token and p.stage == stage]
                 result = TokenScore.failed(token, stage, ", ".join(problems) or "not scored")
-            elif _previous(index, entry, poses[stage]) is not None and result.valid:
+            elif _previous(index, entry, poses[stage], pairs) is not None and result.valid:
                 ec_tokens.add(token)
             ordered.append(result)
     return Evaluation(tuple(ordered), report, frozenset(ec_tokens), index, index.content_hash, file_hash(submission),

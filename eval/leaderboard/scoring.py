@@ -38,7 +38,8 @@ class Explained:
 
 @dataclass(frozen=True)
 class ScoreTask:
-    """One token to score: the scene inputs and poses ``[8, 3]``; ``previous_initial`` / ``previous_poses`` for EC."""
+    """One token to score: the scene inputs and poses ``[8, 3]``; ``previous_initial`` / ``previous_poses`` and the
+    start-time gap ``previous_gap_s`` [s] (None: 0.5 s) of the previous frame for EC."""
 
     token: str
     stage: int
@@ -47,6 +48,7 @@ class ScoreTask:
     human_filter: bool
     previous_initial: EgoStates | None = None
     previous_poses: FloatArray | None = None
+    previous_gap_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -116,7 +118,7 @@ def score_task(task: ScoreTask) -> TokenScore:
     """Score one token (pairwise mode, 4 s); EC weighted in when the previous frame's plan is given."""
     previous = None
     if task.previous_initial is not None and task.previous_poses is not None:
-        previous = PreviousPlans(task.previous_initial, task.previous_poses[None])
+        previous = PreviousPlans(task.previous_initial, task.previous_poses[None], gap_s=task.previous_gap_s)
     try:
         result = score(task.inputs, task.poses[None], human_filter=task.human_filter, previous=previous)
     except InputError as exc:  # NavSim's run_pdm_score: a token whose scoring fails gets the empty row

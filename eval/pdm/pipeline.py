@@ -40,11 +40,14 @@ DEFAULT_TRAJECTORY_INTERVAL_S: float = 0.5
 @dataclass(frozen=True)
 class PreviousPlans:
     """The plans made 0.5 s earlier (for EC): ``initial`` the previous frame's ego state (one row), ``poses: [P, N, 3]``
-    ego-frame poses in that frame, one per proposal (row i is the previous plan of proposal i)."""
+    ego-frame poses in that frame, one per proposal (row i is the previous plan of proposal i), at ``interval_s``;
+    ``gap_s`` the start-time gap between the frames (None: the scorer config's 0.5 s; NavSim shifts the overlap by
+    ``round(gap / 0.1)`` samples, see ``eval.pdm.frame_pairs``)."""
 
     initial: EgoStates
     poses: FloatArray
     interval_s: float = DEFAULT_TRAJECTORY_INTERVAL_S
+    gap_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -235,7 +238,7 @@ def score(
             previous.initial.states[0], int(previous.initial.time_us[0]), previous_poses, previous.interval_s,
             vehicle, simulator_config, token,
         )
-        ec = two_frame_extended_comfort(proposal_states, previous_states, scorer_config)
+        ec = two_frame_extended_comfort(proposal_states, previous_states, scorer_config, previous.gap_s)
         weighted = np.array(weighted, copy=True)
         weighted[..., 4] = ec[:, None]
         final = aggregate.epdms(product, weighted, ec[:, None], scorer_config)

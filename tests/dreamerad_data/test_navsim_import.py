@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from conftest import NAVSIM_FIXTURES, REPO_ROOT
+from conftest import NAVSIM_FIXTURES, NAVSIM_LOGS_FIXTURES, REPO_ROOT
+from navsim_repickle import drop_fields, rewrite_cache
 from scene_factory import assert_same
 
 from dreamerad_data.commands.importers import import_group, import_navsim_cache
@@ -316,7 +317,7 @@ def test_red_light_without_map_connector_names_token_and_file(cache_copy):
 
 def test_caches_without_occupancy_maps_tl_take_red_lights_from_the_occupancy_maps(cache_copy, imported):
     path = _entry_path(cache_copy, RED_TOKEN)
-    _rewrite_pickle(path, b"_occupancy_maps_tl", b"_occupancy_maps_xx")
+    rewrite_cache(path, drop_fields({"PDMObservation": {"_occupancy_maps_tl"}}))  # an older NavSim's layout
     (scene,) = [s for s in import_cache(cache_copy) if s.token == RED_TOKEN]
     (original,) = [s for s in imported if s.token == RED_TOKEN]
     assert scene.inputs.traffic_lights.lane_connector_ids.tolist() == [RED_CONNECTOR]
@@ -355,6 +356,57 @@ def test_skip_bad_reports_every_problem(cache_copy, scene_rows, tmp_path):
     result = import_navsim_cache(cache_copy, tmp_path / "out", shard_size=4, skip_bad=True, progress=False)
     assert result.scenes_written == 10 and {b.token for b in result.bad} == set(expected)
     assert len(list(read_scenes(tmp_path / "out"))) == 10
+
+
+# ---------------------------------------------------------------- EC links (previous_token) as NavSim pairs frames
+
+
+def test_import_links_each_frame_to_the_frame_before_it_in_its_log(navsim_logs_scenes):
+    """NavSim's one-stage CSVs give EC exactly to the frames the importer links: 78 of 81, each to the frame of the
+    same log 0.5 s earlier; the first frame of each log has no previous frame."""
+    scenes = {s.token: s for s in read_scenes(navsim_logs_scenes)}
+    csv_path = NAVSIM_LOGS_FIXTURES / "pdm_score_one_stage" / "human_agent__human_penalty_filter_false.csv"
+    with open(csv_path, newline="") as handle:
+        with_ec = {r["token"] for r in csv.DictReader(handle) if r["two_frame_extended_comfort"] != ""}
+    linked = {t: s.identity.previous_token for t, s in scenes.items() if s.identity.previous_token}
+    assert set(linked) == with_ec - {"average_all_frames"} and len(linked) == 78
+    for token, previous in linked.items():
+        assert scenes[previous].identity.log_name == scenes[token].identity.log_name
+        assert scenes[token].identity.timestamp_us - scenes[previous].identity.timestamp_us == 500_000
+    firsts = {min((s for s in scenes.values() if s.identity.log_name == log), key=lambda s: s.identity.timestamp_us).token
+              for log in {s.identity.log_name for s in scenes.values()}}  # fmt: skip
+    assert firsts == set(scenes) - set(linked)
+
+
+def test_a_bad_cache_leaves_the_next_frame_without_a_previous_frame(tmp_path):
+    """With --skip-bad, the frame after a bad cache has no previous frame (NavSim has no score for the bad one)."""
+    source = NAVSIM_LOGS_FIXTURES / "metric_cache"
+    if not (source / "metadata").is_dir():
+        pytest.skip("NavSim log fixtures not found")
+    index = read_cache_index(source)
+    log = index.entries[0].log_name
+    entries = [e for e in index.entries if e.log_name == log]
+    cache = tmp_path / "metric_cache"
+    shutil.copytree(source / log, cache / log)
+    (cache / "metadata").mkdir()
+    lines = (source / "metadata" / index.index_files[0].name).read_text().splitlines()
+    (cache / "metadata" / "index.csv").write_text("\n".join([lines[0], *(line for line in lines[1:] if f"/{log}/" in line)]))
+    broken = entries[len(entries) // 2]  # the index lists a log's frames in time order: one in the middle
+    path = cache / log / broken.scenario_type / broken.token / "metric_cache.pkl"
+    path.write_bytes(path.read_bytes()[:100])
+    result = import_navsim_cache(cache, tmp_path / "out", skip_bad=True, progress=False)
+    assert [b.token for b in result.bad] == [broken.token] and result.scenes_written == len(entries) - 1
+    scenes = sorted(read_scenes(tmp_path / "out"), key=lambda s: s.identity.timestamp_us)
+    unlinked = [s.token for s in scenes if s.identity.previous_token is None]
+    after = next(s for s in scenes if s.identity.timestamp_us > _timestamp(source, broken))
+    assert unlinked == [scenes[0].token, after.token] and after is not scenes[0]
+    assert all(s.identity.previous_token != broken.token for s in scenes)
+
+
+def _timestamp(cache: Path, entry) -> int:
+    return load_metric_cache(cache / entry.log_name / entry.scenario_type / entry.token / "metric_cache.pkl").get(
+        "timepoint"
+    ).get("time_us")
 
 
 # ---------------------------------------------------------------- CLI

@@ -305,11 +305,14 @@ def extended_comfort_features(
 
 
 def two_frame_extended_comfort(
-    current: FloatArray, previous: FloatArray, config: ScorerConfig = DEFAULT_CONFIG
+    current: FloatArray, previous: FloatArray, config: ScorerConfig = DEFAULT_CONFIG, gap_s: float | None = None
 ) -> FloatArray:
-    """EC ``[B]`` (0 / 1) of plans ``current, previous [B, T, 11]`` started 0.5 s apart (``SceneAggregator``):
-    overlap ``current[:-k]`` vs ``previous[k:]`` with ``k = round(0.5 / 0.1)``, RMS of feature differences."""
-    k = round(config.ec_observation_interval_s / config.interval_s)
+    """EC ``[B]`` (0 / 1) of plans ``current, previous [B, T, 11]`` started ``gap_s`` apart (None: the config's
+    0.5 s) as ``SceneAggregator`` compares them: overlap ``current[:-k]`` vs ``previous[k:]`` with
+    ``k = round(gap_s / 0.1)`` (at least 1), RMS of feature differences."""
+    k = round((config.ec_observation_interval_s if gap_s is None else gap_s) / config.interval_s)
+    if k < 1:
+        raise ValueError(f"two frames {gap_s} s apart share no shifted overlap (need a gap of at least half a sample)")
     cur, prev = current[:, :-k], previous[:, k:]
     time_s = np.arange(cur.shape[1]) * config.interval_s
     f1 = extended_comfort_features(cur, time_s, config)
