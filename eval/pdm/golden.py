@@ -169,8 +169,17 @@ def record_to_inputs(record: dict[str, Any]) -> SceneInputs:
 
 
 def proposal_poses(record: dict[str, Any]) -> FloatArray:
-    """All proposals' ego-frame poses of a record: [P, 8, 3] float64."""
-    return np.array([p["poses"] for p in record["proposals"]], dtype=np.float64).reshape(-1, 8, 3)
+    """All proposals' ego-frame poses of a record: [P, N, 3] float64 (N = 8 at 0.5 s, or 40 at 0.1 s)."""
+    return np.array([p["poses"] for p in record["proposals"]], dtype=np.float64).reshape(len(record["proposals"]), -1, 3)
+
+
+def proposal_interval_s(record: dict[str, Any]) -> float:
+    """The pose interval [s] of a record's proposals (``interval_s``, 0.5 when a proposal does not give one); one
+    interval per record."""
+    intervals = {float(p.get("interval_s", 0.5)) for p in record["proposals"]}
+    if len(intervals) != 1:
+        raise ValueError(f"{record.get('scene_id')}: proposals mix pose intervals {sorted(intervals)}")
+    return intervals.pop()
 
 
 def stored_states(record: dict[str, Any]) -> FloatArray:

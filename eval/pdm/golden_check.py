@@ -2,7 +2,9 @@
 
 Per record: simulated states (proposals, reference, human-filter reference, two-frame previous plans), the full
 pipeline with and without the human filter (incl. NavSim's stale ``pdm_score`` column and the final scores with EC
-= 1 / 0), the scorer alone on the stored states (pair, batch, every horizon, diagnostics), two-frame EC. A proposal
+= 1 / 0), the scorer alone on the stored states (pair, batch, every horizon, diagnostics), two-frame EC. Files of
+40-pose 0.1 s proposals record no batch, horizons or EC pairs, and add ``subsampled_8``: the pipeline on every fifth
+pose, scored as an 8-pose proposal. A proposal
 agrees when every check that concerns it agrees; scene-level checks (reference, human reference, the batch's
 reference row) concern every proposal of the scene. Tolerances: the golden README's for states; metrics exactly;
 EP, raw progress and scores within 1e-6 (pipeline) and 1e-9 (scorer alone, horizons).
@@ -22,12 +24,12 @@ import numpy as np
 
 from eval.pdm import aggregate
 from eval.pdm.config import DEFAULT_CONFIG
-from eval.pdm.golden import iter_records, proposal_poses, record_to_inputs
+from eval.pdm.golden import iter_records, proposal_interval_s, proposal_poses, record_to_inputs
 from eval.pdm.human_filter import SUB_SCORES
-from eval.pdm.inputs import EgoStates, FloatArray, StateIndex
+from eval.pdm.inputs import EgoStates, FloatArray, SceneInputs, StateIndex
 from eval.pdm.metrics.comfort import two_frame_extended_comfort
 from eval.pdm.metrics.scorer import ALL_HORIZONS_S, METRIC_NAMES, ScoreResult, score_states
-from eval.pdm.prepared import prepare_scene
+from eval.pdm.prepared import PreparedScene, prepare_scene
 from eval.pdm.pipeline import PreviousPlans, score
 from eval.pdm.simulate import simulate
 
@@ -134,6 +136,24 @@ def _compare_diagnostics(report: RecordReport, proposal: str, check: str, result
         report.compare(proposal, check, f"diag_{name}", value, golden[name], tol if name == "progress_raw_m" else None)
 
 
+def _compare_subsampled(report: RecordReport, inputs: SceneInputs, prepared: PreparedScene, record: dict[str, Any],
+                        names: list[str], poses: FloatArray) -> None:
+    """``subsampled_8``: the 0.1 s proposals reduced to every fifth pose, scored as 8-pose proposals (no filter)."""
+    sub = score(inputs, poses[:, 4::5], interval_s=0.5, human_filter=False, prepared=prepared).unfiltered
+    sub_scores = np.stack([getattr(sub, name) for name in SUB_SCORES], axis=-1)
+    for i, proposal in enumerate(record["proposals"]):
+        golden = proposal["results"]["subsampled_8"]
+        for j, name in enumerate(SUB_SCORES):
+            report.compare(names[i], "subsampled_8", name, sub_scores[i, 0, j], golden[name], _metric_tol(name, PIPELINE_TOL))
+        report.compare(names[i], "subsampled_8", "multiplicative_metrics_prod", sub.multiplicative_metrics_prod[i, 0],
+                       golden["multiplicative_metrics_prod"], PIPELINE_TOL)
+        report.compare(names[i], "subsampled_8", "pdm_score", sub.pdm_score[i, 0], golden["pdm_score"], PIPELINE_TOL)
+        for k, value in enumerate(golden["weighted_metrics"]):
+            report.compare(names[i], "subsampled_8", f"weighted_metrics[{k}]", sub.weighted_metrics[i, 0, k], value,
+                           PIPELINE_TOL)
+        _compare_diagnostics(report, names[i], "subsampled_8_diagnostics", sub, i, golden["diagnostics"], PIPELINE_TOL)
+
+
 def check_record(record: dict[str, Any]) -> RecordReport:
     """Run every configuration of one golden record against our scorer."""
     inputs = record_to_inputs(record)
@@ -141,10 +161,11 @@ def check_record(record: dict[str, Any]) -> RecordReport:
     report = RecordReport(scene=inputs.token, proposals=names)
     prepared = prepare_scene(inputs, DEFAULT_CONFIG)
     poses = proposal_poses(record)
+    interval_s = proposal_interval_s(record)
     by_name = {n: k for k, n in enumerate(names)}
 
     # Full pipeline with the human filter; its unfiltered part is the pipeline without the filter.
-    filtered = score(inputs, poses, human_filter=True, prepared=prepared)
+    filtered = score(inputs, poses, interval_s=interval_s, human_filter=True, prepared=prepared)
     assert filtered.human is not None
     unfiltered = filtered.unfiltered
     plain_sub = np.stack([getattr(unfiltered, name) for name in SUB_SCORES], axis=-1)
@@ -178,7 +199,8 @@ def check_record(record: dict[str, Any]) -> RecordReport:
             report.compare(names[i], "final_scores", key, final, pf[key], PIPELINE_TOL)
         _compare_diagnostics(report, names[i], "pipeline_diagnostics", unfiltered, i,
                              res["pipeline"]["diagnostics"], PIPELINE_TOL)
-
+    if all("subsampled_8" in p["results"] for p in record["proposals"]):
+        _compare_subsampled(report, inputs, prepared, record, names, poses)
     # The scorer alone on the stored (rounded) states: pairs with every horizon, one batch.
     ref = np.asarray(record["outputs"]["reference_simulated_states"], dtype=np.float64)
     stored = np.asarray([p["results"]["simulated_states"] for p in record["proposals"]], dtype=np.float64)
@@ -190,18 +212,19 @@ def check_record(record: dict[str, Any]) -> RecordReport:
         _compare_scorer(report, names[i], "scorer_only_pair", pair, i + 1, full, res["scorer_only_pair"], SCORER_TOL)
         _compare_diagnostics(report, names[i], "scorer_only_pair_diagnostics", pair, i + 1,
                              res["scorer_only_pair"]["diagnostics"], SCORER_TOL)
-        for j, h in enumerate(ALL_HORIZONS_S):
+        for j, h in enumerate(ALL_HORIZONS_S if "horizons" in res else ()):
             _compare_scorer(report, names[i], f"horizon_{h:.1f}", pair, i + 1, j, res["horizons"][f"{h:.1f}"], SCORER_TOL)
-    batch_order = record["scorer_only_batch"]["order"]
-    rows = [0 if n == "reference" else by_name[n] + 1 for n in batch_order]
-    batch = score_states(prepared, states[rows], DEFAULT_CONFIG, (4.0,), pairwise=False)
-    for k, (n, golden) in enumerate(zip(batch_order, record["scorer_only_batch"]["results"])):
-        _compare_scorer(report, "*" if n == "reference" else n, "scorer_only_batch", batch, k, 0, golden, SCORER_TOL)
+    if "scorer_only_batch" in record:
+        batch_order = record["scorer_only_batch"]["order"]
+        rows = [0 if n == "reference" else by_name[n] + 1 for n in batch_order]
+        batch = score_states(prepared, states[rows], DEFAULT_CONFIG, (4.0,), pairwise=False)
+        for k, (n, golden) in enumerate(zip(batch_order, record["scorer_only_batch"]["results"])):
+            _compare_scorer(report, "*" if n == "reference" else n, "scorer_only_batch", batch, k, 0, golden, SCORER_TOL)
 
     # Two-frame extended comfort: the pipeline with the previous plans (grouped by previous frame), and EC on the
     # stored states.
     groups: dict[int, list[dict[str, Any]]] = {}
-    for pair_record in record["two_frame_pairs"]:
+    for pair_record in record.get("two_frame_pairs", ()):
         groups.setdefault(int(pair_record["previous_initial_state"]["time_us"]), []).append(pair_record)
     for group in groups.values():
         first = group[0]["previous_initial_state"]

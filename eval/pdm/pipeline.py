@@ -24,7 +24,15 @@ from eval.pdm import aggregate
 from eval.pdm.config import DEFAULT_CONFIG, ScorerConfig
 from eval.pdm.frames import sample_times_us
 from eval.pdm.human_filter import FILTER_VARIANTS, SUB_SCORES, FilteredScores, human_penalty_filter
-from eval.pdm.inputs import DRIVABLE_MAP_LAYERS, BoolArray, EgoStates, FloatArray, InputError, SceneInputs
+from eval.pdm.inputs import (
+    DRIVABLE_MAP_LAYERS,
+    TRAJECTORY_INTERVAL_S,
+    BoolArray,
+    EgoStates,
+    FloatArray,
+    InputError,
+    SceneInputs,
+)
 from eval.pdm.metrics.comfort import two_frame_extended_comfort
 from eval.pdm.metrics.scorer import ScoreResult, score_states
 from eval.pdm.prepared import PreparedScene, prepare_scene
@@ -199,7 +207,8 @@ def score(
                                         simulator_config.interval_s, token))
     if human_filter:
         human_poses = _check_poses(inputs.human_future[None], "human_future", token)
-        samples.append(trajectory_to_states(initial, inputs.time_us, human_poses, interval_s,
+        # the logged human future keeps its own sampling (0.5 s) whatever the proposals' interval
+        samples.append(trajectory_to_states(initial, inputs.time_us, human_poses, TRAJECTORY_INTERVAL_S,
                                             simulator_config.horizon_s, simulator_config.interval_s, token))
     simulated = simulate_states(initial, np.concatenate(samples), vehicle, simulator_config, token)
     reference_states, proposal_states = simulated[0], simulated[1 : num_p + 1]

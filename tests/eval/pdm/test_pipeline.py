@@ -187,6 +187,38 @@ def test_golden_command_reports_full_agreement_on_the_dev_file():
     assert agreed == total == "3775"
 
 
+GOLDEN_10HZ = GOLDEN.with_name("navsim_pdm_dev_10hz.jsonl.gz")
+
+
+def test_golden_command_reports_full_agreement_on_the_40_pose_file():
+    """0.1 s proposals (40 poses): pipeline with and without the filter, scorer alone, subsampled_8. The human filter
+    simulates the logged human future at its own 0.5 s, not at the proposals' interval (NavSim's
+    ``human_trajectory`` keeps its sampling): scoring it at 0.1 s broke lane keeping in 101 of the 491."""
+    if not GOLDEN_10HZ.exists():
+        pytest.skip(f"golden file missing: {GOLDEN_10HZ.name}")
+    done = subprocess.run(
+        [sys.executable, "-m", "dreamerad", "golden", str(GOLDEN_10HZ)], capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    assert done.stdout.strip().splitlines()[-1] == "agreement: 491/491 proposals"
+    assert "subsampled_8" in done.stdout and "pipeline_human_filter" in done.stdout
+
+
+def test_the_human_filter_scores_the_human_future_at_0_5_s_whatever_the_proposal_interval(records):
+    rec = records[0]
+    inputs = record_to_inputs(rec)
+    poses8 = proposal_poses(rec)[:3]
+    t = 0.1 * np.arange(1, 41)
+    dense = np.stack([np.stack([np.interp(t, 0.5 * np.arange(0, 9), np.concatenate([[0.0], p[:, k]]))
+                                for k in range(3)], axis=-1) for p in poses8])  # fmt: skip
+    at_8 = score(inputs, poses8, human_filter=True)
+    at_40 = score(inputs, dense, interval_s=0.1, human_filter=True)
+    assert at_8.human.progress_raw_m[0, 0] > 5.0  # the human drives on over the 4 s
+    assert np.array_equal(at_8.human.progress_raw_m, at_40.human.progress_raw_m)
+    assert np.array_equal(at_8.human.lane_keeping, at_40.human.lane_keeping)
+    np.testing.assert_array_equal(at_8.filter_changed.any(axis=-1), at_40.filter_changed.any(axis=-1))
+
+
 def test_golden_command_fails_and_names_a_tampered_value(records, tmp_path):
     import gzip
     import json
