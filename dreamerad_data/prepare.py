@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from dreamerad_data.scene import Scene
-from dreamerad_data.scene_shards import open_scene_shards, read_scenes, scene_writer
+from dreamerad_data.scene_shards import SCENE_SHARD_KIND, open_scene_shards, read_scenes, scene_writer
 from dreamerad_data.shards import prepare_output_directory
 from eval.pdm.closed import DEFAULT_CLOSED_CONFIG, ClosedConfig, ClosedPlan, plan, plan_many
 from eval.pdm.closed.planner import DEFAULT_BATCH_SIZE
@@ -117,11 +117,11 @@ def prepare_directory(
 
     source = Path(scenes)
     total = open_scene_shards(source).total_rows
-    directory = prepare_output_directory(out, resume=False, overwrite=overwrite)
+    directory = prepare_output_directory(out, kind=SCENE_SHARD_KIND, resume=False, overwrite=overwrite, inputs=[source])
     config = {"prepared_from": source.name, "reference_kind": "pdm_closed",
               "closed_config": dataclasses.asdict(DEFAULT_CLOSED_CONFIG)}
     count = 0
-    with scene_writer(directory, config, shard_size) as writer:
+    with scene_writer(directory, config, shard_size, overwrite=overwrite, inputs=[source]) as writer:
         bar = tqdm(read_scenes(source), total=total, desc="prepare", unit="scene", disable=not progress,
                    mininterval=0.5)
         for scene in prepare_all(bar):

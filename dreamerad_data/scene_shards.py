@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +15,14 @@ from dreamerad_data.shards import Manifest, ShardError, ShardWriter, iter_tables
 SCENE_SHARD_KIND = "scenes"
 
 
-def scene_writer(directory: str | Path, config: dict[str, Any], shard_size: int, resume: bool = False) -> ShardWriter[Scene]:
+def scene_writer(
+    directory: str | Path,
+    config: dict[str, Any],
+    shard_size: int,
+    resume: bool = False,
+    overwrite: bool = False,
+    inputs: Sequence[str | Path] = (),
+) -> ShardWriter[Scene]:
     """A ShardWriter for scenes (validates nothing itself: callers validate each scene before writing)."""
     return ShardWriter(
         directory,
@@ -25,6 +32,8 @@ def scene_writer(directory: str | Path, config: dict[str, Any], shard_size: int,
         config=config,
         shard_size=shard_size,
         resume=resume,
+        overwrite=overwrite,
+        inputs=inputs,
     )
 
 

@@ -1,9 +1,21 @@
-"""Parquet shards with a manifest: rolling writer (temporary name, then rename), verifying reader, resume.
+"""Parquet shards with a manifest: owned output directories, rolling writer, verifying reader, resume.
 
-Layout of a shard directory::
+Layout of a shard directory (manifest format 2); at rest it holds only Parquet files, so pandas, pyarrow
+datasets, polars and DuckDB open it as it is::
 
-    manifest.json            kind, schema version, config, seed, versions, shards (file, rows, sha256), total rows
-    part-00000.parquet       complete shards only; a shard enters the manifest once fully written and renamed
+    _manifest.parquet        zero rows in the data schema; key-value metadata ``dreamerad_manifest`` holds the
+                             manifest JSON: kind, schema version, config, seed, versions, shards (file, rows,
+                             sha256), pending shard, total rows, complete
+    part-00000.parquet       a shard gets its final name only after the manifest lists it as pending (name, rows,
+                             sha256); it is listed as a shard once renamed
+<out>.lock                   beside the directory while a writer runs (``dreamerad_data.output_lock``)
+
+Directories of manifest format 1 (``manifest.json`` among the shards) are still read.
+
+A writer owns its output: it takes the lock before anything else, refuses an ``--out`` that equals, contains or
+lies inside one of its inputs, and deletes only what it can prove it wrote — the files its manifest lists, the
+pending shard when its hash matches, and its own temporary files. Anything else in the directory (a foreign file, a
+sub-directory, a manifest of another kind) is refused before anything is touched.
 """
 
 from __future__ import annotations
@@ -11,21 +23,29 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shutil
+import re
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Generic, TypeVar
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from dreamerad_data.output_lock import OutputLock, OutputLocked
 from eval.pdm.versions import library_versions, toolkit_version
 
-MANIFEST_NAME = "manifest.json"
-MANIFEST_FORMAT_VERSION = 1
+MANIFEST_NAME = "_manifest.parquet"
+#: The manifest of format-1 directories (read, and replaced by the format-2 manifest when such a directory is
+#: resumed or overwritten).
+LEGACY_MANIFEST_NAME = "manifest.json"
+MANIFEST_FORMAT_VERSION = 2
+#: Key of the manifest JSON in the key-value metadata of ``_manifest.parquet``.
+MANIFEST_METADATA_KEY = b"dreamerad_manifest"
 _COMPRESSION = "zstd"
 _TMP_SUFFIX = ".tmp"
+#: Shard file names a writer gives (``part-00000.parquet`` ...).
+SHARD_NAME = re.compile(r"part-\d{5}\.parquet")
 #: Rows per Parquet row group: the writer holds at most this many rows in memory.
 DEFAULT_ROW_GROUP_SIZE = 64
 
@@ -47,7 +67,7 @@ class ShardEntry:
 
 @dataclass(frozen=True)
 class Manifest:
-    """What a shard directory holds and what made it."""
+    """What a shard directory holds and what made it; ``pending`` the shard being renamed into place (if any)."""
 
     kind: str
     schema_version: int
@@ -56,6 +76,7 @@ class Manifest:
     toolkit_version: str = field(default_factory=toolkit_version)
     library_versions: dict[str, str] = field(default_factory=library_versions)
     complete: bool = False
+    pending: tuple[ShardEntry, ...] = field(default_factory=tuple)
 
     @property
     def total_rows(self) -> int:
@@ -73,28 +94,37 @@ class Manifest:
             "toolkit_version": self.toolkit_version,
             "library_versions": self.library_versions,
             "config": self.config,
-            "shards": [{"file": s.file, "rows": s.rows, "sha256": s.sha256} for s in self.shards],
+            "shards": [_entry_json(s) for s in self.shards],
+            "pending": [_entry_json(s) for s in self.pending],
         }
 
     @staticmethod
     def from_json(data: dict[str, Any], source: str) -> "Manifest":
         """Parse a manifest dict; ShardError naming ``source`` when a field is missing or wrong."""
         try:
-            shards = tuple(ShardEntry(str(s["file"]), int(s["rows"]), str(s["sha256"])) for s in data["shards"])
             manifest = Manifest(
                 kind=str(data["kind"]),
                 schema_version=int(data["schema_version"]),
                 config=dict(data["config"]),
-                shards=shards,
+                shards=tuple(_entry(s) for s in data["shards"]),
                 toolkit_version=str(data["toolkit_version"]),
                 library_versions=dict(data["library_versions"]),
                 complete=bool(data.get("complete", False)),
+                pending=tuple(_entry(s) for s in data.get("pending", ())),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ShardError(f"{source}: malformed manifest ({type(exc).__name__}: {exc})") from None
         if int(data.get("total_rows", manifest.total_rows)) != manifest.total_rows:
             raise ShardError(f"{source}: total_rows {data['total_rows']} != sum of shard rows {manifest.total_rows}")
         return manifest
+
+
+def _entry_json(entry: ShardEntry) -> dict[str, Any]:
+    return {"file": entry.file, "rows": entry.rows, "sha256": entry.sha256}
+
+
+def _entry(data: dict[str, Any]) -> ShardEntry:
+    return ShardEntry(str(data["file"]), int(data["rows"]), str(data["sha256"]))
 
 
 def sha256_file(path: Path) -> str:
@@ -106,54 +136,200 @@ def sha256_file(path: Path) -> str:
     return digest.hexdigest()
 
 
-def _write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_name(path.name + _TMP_SUFFIX)
-    with open(tmp, "w", encoding="utf-8") as handle:
-        json.dump(data, handle, indent=2, sort_keys=False)
-        handle.write("\n")
-        handle.flush()
+def _fsync_replace(tmp: Path, path: Path) -> None:
+    with open(tmp, "rb+") as handle:
         os.fsync(handle.fileno())
     os.replace(tmp, path)
 
 
-def read_manifest(directory: str | Path) -> Manifest:
-    """Load ``directory/manifest.json``; ShardError naming the file when absent or unreadable."""
-    path = Path(directory) / MANIFEST_NAME
-    if not Path(directory).is_dir():
+def manifest_bytes(manifest: Manifest, schema: pa.Schema) -> bytes:
+    """``_manifest.parquet`` of ``manifest``: zero rows of ``schema``, the manifest JSON in its metadata."""
+    metadata = dict(schema.metadata or {})
+    metadata[MANIFEST_METADATA_KEY] = json.dumps(manifest.to_json()).encode("utf-8")
+    sink = pa.BufferOutputStream()
+    pq.write_table(schema.with_metadata(metadata).empty_table(), sink, compression=_COMPRESSION)
+    return sink.getvalue().to_pybytes()
+
+
+def write_manifest(directory: Path, manifest: Manifest, schema: pa.Schema) -> None:
+    """Replace ``directory/_manifest.parquet`` atomically (temporary name, fsync, rename); a format-1
+    ``manifest.json`` the directory still holds is removed once the new manifest is in place."""
+    path = directory / MANIFEST_NAME
+    tmp = path.with_name(path.name + _TMP_SUFFIX)
+    tmp.write_bytes(manifest_bytes(manifest, schema))
+    _fsync_replace(tmp, path)
+    (directory / LEGACY_MANIFEST_NAME).unlink(missing_ok=True)
+
+
+def manifest_json_from_parquet(source: Any, where: str) -> dict[str, Any]:
+    """The manifest JSON of a ``_manifest.parquet`` (a path or a file object); ShardError naming ``where``."""
+    try:
+        metadata = pq.read_schema(source).metadata or {}
+    except Exception as exc:  # pyarrow raises several types for a corrupt file
+        raise ShardError(f"{where}: unreadable manifest ({exc})") from None
+    if MANIFEST_METADATA_KEY not in metadata:
+        raise ShardError(f"{where}: no dreamerad manifest in its metadata (not a shard directory manifest)")
+    try:
+        data = json.loads(metadata[MANIFEST_METADATA_KEY].decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ShardError(f"{where}: unreadable manifest ({exc})") from None
+    if not isinstance(data, dict):
+        raise ShardError(f"{where}: manifest is not a JSON object")
+    return data
+
+
+def read_manifest_json(directory: str | Path) -> dict[str, Any]:
+    """The raw manifest dict of a shard directory (format 2, else format 1); ShardError naming the file."""
+    directory = Path(directory)
+    if not directory.is_dir():
         raise ShardError(f"{directory}: no such directory")
-    if not path.is_file():
+    path = directory / MANIFEST_NAME
+    if path.is_file():
+        return manifest_json_from_parquet(path, str(path))
+    legacy = directory / LEGACY_MANIFEST_NAME
+    if not legacy.is_file():
         raise ShardError(f"{path}: manifest not found (not a shard directory?)")
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ShardError(f"{path}: unreadable manifest ({exc})") from None
+        data = json.loads(legacy.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ShardError(f"{legacy}: unreadable manifest ({exc})") from None
     if not isinstance(data, dict):
-        raise ShardError(f"{path}: manifest is not a JSON object")
-    return Manifest.from_json(data, str(path))
+        raise ShardError(f"{legacy}: manifest is not a JSON object")
+    return data
 
 
-def prepare_output_directory(directory: str | Path, *, resume: bool, overwrite: bool) -> Path:
-    """Create ``directory``; refuse an existing non-empty one unless ``resume`` or ``overwrite`` (which empties it)."""
+def manifest_source(directory: str | Path) -> Path:
+    """The manifest file a directory holds (``_manifest.parquet``, or a format-1 ``manifest.json``)."""
+    directory = Path(directory)
+    legacy = directory / LEGACY_MANIFEST_NAME
+    return legacy if legacy.is_file() and not (directory / MANIFEST_NAME).is_file() else directory / MANIFEST_NAME
+
+
+def read_manifest(directory: str | Path) -> Manifest:
+    """Load a shard directory's manifest; ShardError naming the file when absent or unreadable."""
+    return Manifest.from_json(read_manifest_json(directory), str(manifest_source(directory)))
+
+
+# ---------------------------------------------------------------- owning an output
+
+
+def check_outside_inputs(out: str | Path, inputs: Sequence[str | Path]) -> None:
+    """Refuse an output that equals, contains or lies inside one of the command's ``inputs``."""
+    target = Path(out).resolve()
+    for given in inputs:
+        source = Path(given).resolve()
+        if target == source or source.is_relative_to(target) or target.is_relative_to(source):
+            relation = "is" if target == source else ("contains" if source.is_relative_to(target) else "lies inside")
+            raise ShardError(f"{out}: the output {relation} the input {given}; choose another --out")
+
+
+def _temporary(name: str) -> bool:
+    """A writer's own temporary file: a shard or manifest being written."""
+    return name.endswith(_TMP_SUFFIX) and (
+        SHARD_NAME.fullmatch(name[: -len(_TMP_SUFFIX)]) is not None
+        or name[: -len(_TMP_SUFFIX)] in (MANIFEST_NAME, LEGACY_MANIFEST_NAME)
+    )
+
+
+@dataclass(frozen=True)
+class OwnedFiles:
+    """What an existing shard directory holds that its writer wrote: its manifest, the listed shards, the pending
+    shards whose hash matches, and temporary files."""
+
+    manifest: Manifest
+    manifests: tuple[Path, ...]
+    shards: tuple[Path, ...]
+    pending: tuple[Path, ...]
+    temporary: tuple[Path, ...]
+
+
+def owned_files(directory: Path, kind: str) -> OwnedFiles | None:
+    """The files of ``directory`` its ``kind`` writer wrote, or None when it is absent or empty; ShardError naming
+    the first foreign path (a file no manifest of ``kind`` accounts for, a sub-directory) or a manifest of another
+    kind. Nothing is touched."""
+    if not directory.exists():
+        return None
+    if not directory.is_dir():
+        raise ShardError(f"{directory}: exists and is not a directory; choose another --out")
+    entries = sorted(directory.iterdir())
+    if not entries:
+        return None
+    manifests = tuple(p for p in (directory / MANIFEST_NAME, directory / LEGACY_MANIFEST_NAME) if p.is_file())
+    if not manifests:
+        raise ShardError(f"{entries[0]}: --out holds files no dreamerad manifest lists; choose another directory")
+    manifest = read_manifest(directory)
+    if manifest.kind != kind:
+        raise ShardError(
+            f"{manifest_source(directory)}: --out holds {manifest.kind!r} shards, not {kind!r}; choose another directory"
+        )
+    listed = {s.file for s in manifest.shards}
+    pending = {s.file: s for s in manifest.pending}
+    shards, pendings, temporary = [], [], []
+    for path in entries:
+        name = path.name
+        if path in manifests:
+            continue
+        if path.is_file() and not path.is_symlink() and name in listed:
+            shards.append(path)
+        elif path.is_file() and name in pending and sha256_file(path) == pending[name].sha256:
+            pendings.append(path)
+        elif path.is_file() and _temporary(name):
+            temporary.append(path)
+        else:
+            what = "a sub-directory" if path.is_dir() else "a file"
+            raise ShardError(
+                f"{path}: {what} the manifest of this {kind} directory does not list; refusing to touch the "
+                "directory (move it away or choose another --out)"
+            )
+    return OwnedFiles(manifest, manifests, tuple(shards), tuple(pendings), tuple(temporary))
+
+
+def _config_difference(old: Any, new: Any, prefix: str = "") -> str | None:
+    """The first key whose value differs between two JSON values, with both values."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        for key in list(old) + [k for k in new if k not in old]:
+            name = f"{prefix}.{key}" if prefix else str(key)
+            if key not in old:
+                return f"{name}: absent there, {json.dumps(new[key])} now"
+            if key not in new:
+                return f"{name}: {json.dumps(old[key])} there, absent now"
+            found = _config_difference(old[key], new[key], name)
+            if found:
+                return found
+        return None
+    if old != new:
+        return f"{prefix or 'config'}: {json.dumps(old)} there, {json.dumps(new)} now"
+    return None
+
+
+def prepare_output_directory(
+    directory: str | Path, *, kind: str, resume: bool, overwrite: bool, inputs: Sequence[str | Path] = ()
+) -> Path:
+    """Check that ``directory`` may be written (outside the inputs, empty or holding only its ``kind`` writer's
+    files, ``resume`` / ``overwrite`` when not empty) and create it. Deletes nothing: ``ShardWriter`` does that
+    under the lock."""
     path = Path(directory)
     if resume and overwrite:
         raise ShardError(f"{path}: --resume and --overwrite exclude each other")
-    if path.exists() and any(path.iterdir()):
-        if overwrite:
-            shutil.rmtree(path)
-        elif not resume:
-            raise ShardError(f"{path}: output directory exists and is not empty (use --resume or --overwrite)")
-    path.mkdir(parents=True, exist_ok=True)
+    check_outside_inputs(path, inputs)
+    if owned_files(path, kind) is not None and not (resume or overwrite):
+        raise ShardError(f"{path}: output directory exists and is not empty (use --resume or --overwrite)")
     return path
 
 
 class ShardWriter(Generic[Row]):
-    """Context manager that buffers rows and writes complete Parquet shards of ``shard_size`` rows.
+    """Context manager that owns an output directory and writes complete Parquet shards of ``shard_size`` rows.
 
-    Rows stream into the open shard ``part-NNNNN.parquet.tmp`` one row group at a time (memory stays at one row
-    group); a full shard is closed, fsynced, renamed, hashed and only then listed in the manifest (itself replaced
-    atomically). With ``resume=True`` the existing manifest's shards are kept (after
-    checking their hashes), stray temporary files are removed, and ``rows_done`` says where to continue.
-    On a clean exit the manifest is marked complete; on an exception the buffered partial shard is discarded.
+    Entering takes the output's lock (``OutputLocked`` naming the holder when another writer runs), refuses an
+    output among the ``inputs``, checks what the directory holds (``owned_files``: a foreign path or a manifest of
+    another kind is refused before anything is touched) and then: empty or absent -> a new directory; ``overwrite``
+    -> deletes exactly the files the old manifest lists, its verified pending shard and temporary files;
+    ``resume`` -> keeps the listed shards (after checking their hashes and that the configuration is the one that
+    made them; a difference is named by key), deletes the pending shard and temporary files, and ``rows_done`` says
+    where to continue. Rows stream into ``part-NNNNN.parquet.tmp`` one row group at a time (memory stays at one
+    row group); a full shard is closed, fsynced and hashed, listed as pending in the manifest, renamed, and then
+    listed as a shard. On a clean exit the manifest is marked complete; on an exception the partial shard is
+    discarded. The lock is released either way.
     """
 
     def __init__(
@@ -166,45 +342,58 @@ class ShardWriter(Generic[Row]):
         config: dict[str, Any],
         shard_size: int,
         resume: bool = False,
+        overwrite: bool = False,
+        inputs: Sequence[str | Path] = (),
         row_group_size: int = DEFAULT_ROW_GROUP_SIZE,
     ) -> None:
         if shard_size < 1:
             raise ShardError(f"{directory}: shard size must be >= 1, got {shard_size}")
+        if resume and overwrite:
+            raise ShardError(f"{directory}: --resume and --overwrite exclude each other")
         self.directory = Path(directory)
-        self.directory.mkdir(parents=True, exist_ok=True)
         self.schema = schema
         self.to_table = to_table
         self.shard_size = shard_size
         self.row_group_size = min(row_group_size, shard_size)
+        self.resume = resume
+        self.overwrite = overwrite
+        self.inputs = tuple(inputs)
         self._buffer: list[Row] = []
         self._shard_rows = 0
         self._parquet: pq.ParquetWriter | None = None
         self._tmp_path: Path | None = None
+        self._lock = OutputLock(self.directory)
         schema_version = int((schema.metadata or {}).get(b"schema_version", b"0"))
-        self.manifest = Manifest(kind=kind, schema_version=schema_version, config=config)
-        if resume and (self.directory / MANIFEST_NAME).exists():
-            existing = read_manifest(self.directory)
-            self._check_resumable(existing, kind, schema_version, config)
-            verify_shards(self.directory, existing)
-            self.manifest = Manifest(kind=kind, schema_version=schema_version, config=config, shards=existing.shards)
-        for stray in self.directory.glob(f"*{_TMP_SUFFIX}"):
-            stray.unlink()
-        self._remove_unlisted_shards()
+        self.manifest = Manifest(kind=kind, schema_version=schema_version, config=json.loads(json.dumps(config)))
 
-    def _check_resumable(self, existing: Manifest, kind: str, schema_version: int, config: dict[str, Any]) -> None:
-        source = self.directory / MANIFEST_NAME
-        if existing.kind != kind:
-            raise ShardError(f"{source}: holds {existing.kind!r} shards, not {kind!r}")
-        if existing.schema_version != schema_version:
-            raise ShardError(f"{source}: schema version {existing.schema_version} != {schema_version}")
-        if existing.config != json.loads(json.dumps(config)):
-            raise ShardError(f"{source}: --resume with a different configuration than the one that made it")
+    def _claim(self) -> None:
+        """Under the lock: decide what the directory holds, delete only what this kind of writer wrote."""
+        check_outside_inputs(self.directory, self.inputs)
+        owned = owned_files(self.directory, self.manifest.kind)
+        if owned is not None and not (self.resume or self.overwrite):
+            raise ShardError(f"{self.directory}: output directory exists and is not empty (use --resume or --overwrite)")
+        if owned is not None and self.resume:
+            self._check_resumable(owned.manifest)
+            verify_shards(self.directory, owned.manifest)
+            self.manifest = replace(self.manifest, shards=owned.manifest.shards)
+            doomed: tuple[Path, ...] = owned.pending + owned.temporary
+        elif owned is not None:
+            doomed = owned.shards + owned.pending + owned.temporary + owned.manifests
+        else:
+            doomed = ()
+        for path in doomed:
+            path.unlink()
+        self.directory.mkdir(parents=True, exist_ok=True)
 
-    def _remove_unlisted_shards(self) -> None:
-        listed = {s.file for s in self.manifest.shards}
-        for part in self.directory.glob("part-*.parquet"):
-            if part.name not in listed:
-                part.unlink()
+    def _check_resumable(self, existing: Manifest) -> None:
+        source = manifest_source(self.directory)
+        if existing.schema_version != self.manifest.schema_version:
+            raise ShardError(f"{source}: schema version {existing.schema_version} != {self.manifest.schema_version}")
+        difference = _config_difference(existing.config, self.manifest.config)
+        if difference is not None:
+            raise ShardError(
+                f"{source}: --resume with a different configuration than the one that made it ({difference})"
+            )
 
     @property
     def rows_done(self) -> int:
@@ -212,7 +401,16 @@ class ShardWriter(Generic[Row]):
         return self.manifest.total_rows
 
     def __enter__(self) -> "ShardWriter[Row]":
-        _write_json_atomic(self.directory / MANIFEST_NAME, self.manifest.to_json())
+        try:
+            self._lock.acquire()
+        except OutputLocked as exc:
+            raise ShardError(str(exc)) from None
+        try:
+            self._claim()
+            write_manifest(self.directory, self.manifest, self.schema)
+        except BaseException:
+            self._lock.release()
+            raise
         return self
 
     def write(self, row: Row) -> None:
@@ -237,7 +435,7 @@ class ShardWriter(Generic[Row]):
         pa.default_memory_pool().release_unused()  # keep RSS flat while streaming many row groups
 
     def _finish_shard(self) -> None:
-        """Close the open shard, fsync, rename, hash, then list it in the manifest."""
+        """Close the open shard, fsync and hash it, list it as pending, rename it, then list it as a shard."""
         self._write_row_group()
         if self._parquet is None or self._tmp_path is None:
             return
@@ -247,44 +445,31 @@ class ShardWriter(Generic[Row]):
         with open(tmp, "rb+") as handle:
             os.fsync(handle.fileno())
         final = tmp.with_name(tmp.name[: -len(_TMP_SUFFIX)])
-        os.replace(tmp, final)
-        entry = ShardEntry(file=final.name, rows=self._shard_rows, sha256=sha256_file(final))
+        entry = ShardEntry(file=final.name, rows=self._shard_rows, sha256=sha256_file(tmp))
         self._shard_rows = 0
-        self.manifest = _replace_shards(self.manifest, self.manifest.shards + (entry,))
-        _write_json_atomic(self.directory / MANIFEST_NAME, self.manifest.to_json())
+        self.manifest = replace(self.manifest, pending=(entry,))
+        write_manifest(self.directory, self.manifest, self.schema)
+        os.replace(tmp, final)
+        self.manifest = replace(self.manifest, shards=self.manifest.shards + (entry,), pending=())
+        write_manifest(self.directory, self.manifest, self.schema)
 
     def flush(self) -> None:
         """Finish the current shard now, even if it holds fewer than ``shard_size`` rows (no-op when empty)."""
         self._finish_shard()
 
     def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
-        if exc_type is None:
-            self._finish_shard()
-            self.manifest = Manifest(
-                kind=self.manifest.kind,
-                schema_version=self.manifest.schema_version,
-                config=self.manifest.config,
-                shards=self.manifest.shards,
-                complete=True,
-            )
-            _write_json_atomic(self.directory / MANIFEST_NAME, self.manifest.to_json())
-        elif self._parquet is not None and self._tmp_path is not None:
-            self._parquet.close()
-            self._tmp_path.unlink(missing_ok=True)
-        self._parquet = None
-        self._buffer = []
-
-
-def _replace_shards(manifest: Manifest, shards: tuple[ShardEntry, ...]) -> Manifest:
-    return Manifest(
-        kind=manifest.kind,
-        schema_version=manifest.schema_version,
-        config=manifest.config,
-        shards=shards,
-        toolkit_version=manifest.toolkit_version,
-        library_versions=manifest.library_versions,
-        complete=manifest.complete,
-    )
+        try:
+            if exc_type is None:
+                self._finish_shard()
+                self.manifest = replace(self.manifest, complete=True)
+                write_manifest(self.directory, self.manifest, self.schema)
+            elif self._parquet is not None and self._tmp_path is not None:
+                self._parquet.close()
+                self._tmp_path.unlink(missing_ok=True)
+        finally:
+            self._parquet = None
+            self._buffer = []
+            self._lock.release()
 
 
 def verify_shards(directory: str | Path, manifest: Manifest, *, check_hash: bool = True) -> None:
@@ -311,7 +496,7 @@ def verify_shards(directory: str | Path, manifest: Manifest, *, check_hash: bool
 def open_shards(directory: str | Path, *, kind: str, schema: pa.Schema, check_hash: bool = True) -> Manifest:
     """Read and verify a shard directory of ``kind`` in ``schema``'s version; returns its manifest."""
     manifest = read_manifest(directory)
-    source = Path(directory) / MANIFEST_NAME
+    source = manifest_source(directory)
     if manifest.kind != kind:
         raise ShardError(f"{source}: holds {manifest.kind!r} shards, expected {kind!r}")
     want = int((schema.metadata or {}).get(b"schema_version", b"0"))

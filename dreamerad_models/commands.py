@@ -112,12 +112,13 @@ def train_world_model_command(
 @click.option("--labels", "labels_dir", type=_PATH, default=None, help="Label shards: add a clip per valid candidate.")
 @click.option("--max-candidates", type=int, default=None, help="Keep the first N valid candidates of each scene.")
 @click.option("--shard-size", type=int, default=4096, show_default=True, help="Rows (frames) per shard.")
+@click.option("--overwrite", is_flag=True, help="Replace a latent directory written earlier (only its own files).")
 def latents(
     scenes: Path, checkpoint: Path, out: Path, vocabulary: Path | None, labels_dir: Path | None,
-    max_candidates: int | None, shard_size: int,
+    max_candidates: int | None, shard_size: int, overwrite: bool,
 ) -> None:
     """Encode every frame (-1.5 s .. 4 s) of SCENES, and of each label candidate, into latent shards."""
-    rows = encode_latents(scenes, checkpoint, out, shard_size, vocabulary, labels_dir, max_candidates)
+    rows = encode_latents(scenes, checkpoint, out, shard_size, vocabulary, labels_dir, max_candidates, overwrite)
     click.echo(f"{out}: {rows} latent rows")
 
 

@@ -26,7 +26,15 @@ from typing import Any
 import numpy as np
 import torch
 
-from dreamerad_data.latents import FRAMES, HISTORY_FRAMES, LatentClip, LatentFrame, latent_writer, read_latent_clips
+from dreamerad_data.latents import (
+    FRAMES,
+    HISTORY_FRAMES,
+    LATENT_SHARD_KIND,
+    LatentClip,
+    LatentFrame,
+    latent_writer,
+    read_latent_clips,
+)
 from dreamerad_data.shards import prepare_output_directory, read_manifest, sha256_file
 from dreamerad_models.checkpoint import load_checkpoint
 from dreamerad_models.reward_model import RewardModel
@@ -215,10 +223,11 @@ def cache_rollouts(
         "world_model": frozen.identity(),
         "rollout": {"steps": config.steps, "seed": config.seed, "batch_size": config.batch_size},
     }
-    directory = prepare_output_directory(out, resume=False, overwrite=overwrite)
+    inputs = [latents_dir, world_model_ckpt]
+    directory = prepare_output_directory(out, kind=LATENT_SHARD_KIND, resume=False, overwrite=overwrite, inputs=inputs)
     clips = rows = 0
     # The human clip (trajectory 0) is not imagined: AD-RM trains on the label candidates only.
-    with latent_writer(directory, manifest_config, shard_size) as writer:
+    with latent_writer(directory, manifest_config, shard_size, overwrite=overwrite, inputs=inputs) as writer:
         candidates = (c for c in read_latent_clips(latents_dir) if c.trajectory_id >= 1)
         for batch, imagined in iter_imagined(frozen.model, candidates, config):
             future = imagined.half().numpy()

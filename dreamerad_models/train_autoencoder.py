@@ -130,6 +130,7 @@ def encode_latents(
     vocabulary: FloatArray | str | Path | None = None,
     labels_dir: str | Path | None = None,
     max_candidates: int | None = None,
+    overwrite: bool = False,
 ) -> int:
     """Encode every scene's frames -3..8 into latent shards; returns rows written.
 
@@ -152,7 +153,8 @@ def encode_latents(
         "max_candidates": max_candidates,
     }
     rows = 0
-    with latent_writer(out, manifest_config, shard_size) as writer:
+    inputs = [p for p in (scenes, checkpoint, labels_dir, vocabulary) if isinstance(p, (str, Path))]
+    with latent_writer(out, manifest_config, shard_size, overwrite=overwrite, inputs=inputs) as writer:
         for scene in read_scenes(scenes):
             token = scene.identity.token
             # 1. The human clip.

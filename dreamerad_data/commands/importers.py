@@ -20,7 +20,7 @@ from dreamerad_data.importers.navsim import (
     read_cache_index,
 )
 from dreamerad_data.scene import SPLITS, Scene
-from dreamerad_data.scene_shards import scene_writer
+from dreamerad_data.scene_shards import SCENE_SHARD_KIND, scene_writer
 from dreamerad_data.shards import prepare_output_directory
 
 #: Rows per shard unless told otherwise.
@@ -60,7 +60,7 @@ def import_navsim_cache(
         if not skip_bad:
             raise error
         bad.append(BadEntry.from_error(error))
-    directory = prepare_output_directory(out, resume=False, overwrite=overwrite)
+    directory = prepare_output_directory(out, kind=SCENE_SHARD_KIND, resume=False, overwrite=overwrite, inputs=[cache])
     config = {
         "importer": IMPORTER,
         "cache": Path(cache).name,
@@ -70,7 +70,7 @@ def import_navsim_cache(
         "skip_bad": skip_bad,
     }
     written = 0
-    with scene_writer(directory, config, shard_size) as writer:
+    with scene_writer(directory, config, shard_size, overwrite=overwrite, inputs=[cache]) as writer:
         bar = tqdm(
             total=len(index.entries), desc="import navsim-cache", unit="scene", disable=not progress, mininterval=0.5
         )
@@ -129,10 +129,10 @@ def import_mcap(
     first = next(scenes, None)
     if first is None:  # pragma: no cover - iter_mcap_scenes raises instead
         raise McapLayoutError(f"{file}: no scenes")
-    directory = prepare_output_directory(out, resume=False, overwrite=overwrite)
+    directory = prepare_output_directory(out, kind=SCENE_SHARD_KIND, resume=False, overwrite=overwrite, inputs=[file])
     config = {"importer": "dreamerad_data.mcap_io", "file": Path(file).name, "shard_size": shard_size}
     written = 0
-    with scene_writer(directory, config, shard_size) as writer:
+    with scene_writer(directory, config, shard_size, overwrite=overwrite, inputs=[file]) as writer:
         bar = tqdm(desc="import mcap", unit="scene", disable=not progress, mininterval=0.5)
         for scene in itertools.chain([first], scenes):
             scene.validate()

@@ -47,7 +47,7 @@ def make_labels(
     return run_labels(
         scenes, vocabulary, out, config=config, backend=backend, workers=workers, resume=resume,
         overwrite=overwrite, shard_size=shard_size, row_group_scenes=row_group_scenes, candidates=given,
-        progress=progress,
+        progress=progress, extra_inputs=[p for p in (vocab, candidates) if p is not None],
     )
 
 

@@ -18,7 +18,14 @@ import numpy as np
 from tqdm import tqdm
 
 from dreamerad_data.scene import SPLITS, Scene
-from dreamerad_data.scene_shards import find_scene, iter_scene_tables, open_scene_shards, read_scenes, scene_writer
+from dreamerad_data.scene_shards import (
+    SCENE_SHARD_KIND,
+    find_scene,
+    iter_scene_tables,
+    open_scene_shards,
+    read_scenes,
+    scene_writer,
+)
 from dreamerad_data.shards import prepare_output_directory
 from eval.pdm.inputs import AgentIndex, StateIndex
 
@@ -71,7 +78,7 @@ def synth(
     if two_stage < 0:
         raise ValueError(f"--two-stage must be >= 0, got {two_stage}")
     config = SynthConfig()
-    directory = prepare_output_directory(out, resume=resume, overwrite=overwrite)
+    directory = prepare_output_directory(out, kind=SCENE_SHARD_KIND, resume=resume, overwrite=overwrite)
     manifest_config = {
         "generator": "dreamerad_data.synthetic",
         "n": n,
@@ -83,7 +90,7 @@ def synth(
     if two_stage:
         manifest_config["two_stage"] = two_stage
     manifest_config["prepare"] = prepare
-    with scene_writer(directory, manifest_config, shard_size, resume=resume) as writer:
+    with scene_writer(directory, manifest_config, shard_size, resume=resume, overwrite=overwrite) as writer:
         start = writer.rows_done
         bar = tqdm(total=n, initial=start, desc="scenes synth", unit="scene", disable=not progress, mininterval=0.5)
         rows = _synth_rows(seed, split, config, two_stage, start, n)

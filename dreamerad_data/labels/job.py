@@ -10,10 +10,9 @@ shard by shard, each before the manifest that lists it.
 from __future__ import annotations
 
 import hashlib
-import json
 import tempfile
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,11 +27,13 @@ from dreamerad_data.scene import Scene
 from dreamerad_data.scene_shards import open_scene_shards
 from dreamerad_data.schema import table_to_scenes
 from dreamerad_data.shards import (
+    LEGACY_MANIFEST_NAME,
     MANIFEST_NAME,
     Manifest,
     ShardError,
     ShardWriter,
     prepare_output_directory,
+    read_manifest,
     read_shard,
 )
 from dreamerad_data.vocab import check_vocabulary, vocabulary_hash
@@ -90,25 +91,12 @@ def _is_remote(out: str | Path) -> bool:
     return "://" in text and not text.startswith("file://")
 
 
-def _check_manifest_kind(text: str, source: str) -> None:
-    """Refuse a manifest (JSON ``text`` read from ``source``) that is not a label manifest."""
-    try:
-        kind = json.loads(text).get("kind")
-    except (json.JSONDecodeError, AttributeError):
-        raise ShardError(f"{source}: unreadable manifest in --out; choose another output directory") from None
-    if kind != LABEL_SHARD_KIND:
-        raise ShardError(f"{source}: --out holds {kind!r} shards, not {LABEL_SHARD_KIND!r}; choose another directory")
-
-
-def _check_foreign(directory: Path) -> None:
-    """Refuse an output directory whose manifest is not a label manifest (whatever the flags)."""
-    path = directory / MANIFEST_NAME
-    if path.is_file():
-        _check_manifest_kind(path.read_text(encoding="utf-8"), str(path))
-
-
 class _Remote:
-    """An fsspec directory mirrored from a local staging directory: download for resume, upload new shards."""
+    """An fsspec directory mirrored from a local staging directory: download for resume, upload new shards.
+
+    The same ownership rule as local outputs (``dreamerad_data.shards``): a remote directory holding anything its
+    label manifest does not list is refused, and ``--overwrite`` deletes only the listed files. There is no lock
+    on an object store: one writer per URL is the user's to keep (``docs/shards.md``)."""
 
     def __init__(self, url: str) -> None:
         import fsspec
@@ -117,15 +105,51 @@ class _Remote:
         self.url = url
         self.uploaded: set[str] = set()
 
-    def download(self, staging: Path) -> None:
-        """Copy the remote manifest and the shards it lists into ``staging`` (nothing when absent)."""
-        manifest_path = f"{self.root}/{MANIFEST_NAME}"
-        if not self.fs.exists(manifest_path):
+    def _names(self) -> list[str]:
+        if not self.fs.exists(self.root):
+            return []
+        return sorted(str(p).rstrip("/").rsplit("/", 1)[-1] for p in self.fs.ls(self.root, detail=False))
+
+    def _manifest(self, staging: Path) -> Manifest | None:
+        """Copy the remote manifest into ``staging`` and read it (None when the remote directory is empty)."""
+        names = self._names()
+        if not names:
+            return None
+        for name in (MANIFEST_NAME, LEGACY_MANIFEST_NAME):
+            if name in names:
+                (staging / name).write_bytes(self.fs.cat_file(f"{self.root}/{name}"))
+                break
+        else:
+            raise ShardError(f"{self.url}/{names[0]}: --out holds files no dreamerad manifest lists; choose another URL")
+        manifest = read_manifest(staging)
+        if manifest.kind != LABEL_SHARD_KIND:
+            raise ShardError(f"{self.url}: --out holds {manifest.kind!r} shards, not {LABEL_SHARD_KIND!r}; choose another URL")
+        own = {s.file for s in manifest.shards} | {MANIFEST_NAME, LEGACY_MANIFEST_NAME}
+        for name in names:
+            if name not in own:
+                raise ShardError(f"{self.url}/{name}: not listed by the label manifest there; refusing to touch {self.url}")
+        return manifest
+
+    def prepare(self, staging: Path, resume: bool, overwrite: bool) -> None:
+        """Check the remote directory; ``resume``: download its manifest and shards into ``staging``;
+        ``overwrite``: delete exactly the files its manifest lists."""
+        check = staging / "check"
+        check.mkdir()
+        manifest = self._manifest(check)
+        if manifest is None:
             return
-        (staging / MANIFEST_NAME).write_bytes(self.fs.cat_file(manifest_path))
-        for entry in json.loads((staging / MANIFEST_NAME).read_text(encoding="utf-8"))["shards"]:
-            (staging / entry["file"]).write_bytes(self.fs.cat_file(f"{self.root}/{entry['file']}"))
-            self.uploaded.add(entry["file"])
+        if overwrite:
+            for name in [s.file for s in manifest.shards] + [MANIFEST_NAME, LEGACY_MANIFEST_NAME]:
+                if self.fs.exists(f"{self.root}/{name}"):
+                    self.fs.rm(f"{self.root}/{name}")
+        elif resume:
+            for path in check.iterdir():
+                path.rename(staging / "out" / path.name)
+            for entry in manifest.shards:
+                (staging / "out" / entry.file).write_bytes(self.fs.cat_file(f"{self.root}/{entry.file}"))
+                self.uploaded.add(entry.file)
+        else:
+            raise ShardError(f"{self.url}: output directory exists and is not empty (use --resume or --overwrite)")
 
     def sync(self, staging: Path, manifest: Manifest) -> None:
         """Upload listed shards not yet uploaded, then the manifest."""
@@ -135,16 +159,8 @@ class _Remote:
                 self.fs.pipe_file(f"{self.root}/{entry.file}", (staging / entry.file).read_bytes())
                 self.uploaded.add(entry.file)
         self.fs.pipe_file(f"{self.root}/{MANIFEST_NAME}", (staging / MANIFEST_NAME).read_bytes())
-
-    def check_foreign(self) -> None:
-        """Refuse a remote directory whose manifest is not a label manifest."""
-        manifest_path = f"{self.root}/{MANIFEST_NAME}"
-        if self.fs.exists(manifest_path):
-            _check_manifest_kind(self.fs.cat_file(manifest_path).decode("utf-8"), f"{self.url}/{MANIFEST_NAME}")
-
-    def is_nonempty(self) -> bool:
-        """True when the remote directory exists and holds anything."""
-        return bool(self.fs.exists(self.root) and self.fs.ls(self.root))
+        if self.fs.exists(f"{self.root}/{LEGACY_MANIFEST_NAME}"):
+            self.fs.rm(f"{self.root}/{LEGACY_MANIFEST_NAME}")
 
 
 def run_labels(
@@ -161,11 +177,13 @@ def run_labels(
     shard_size: int = DEFAULT_LABEL_SHARD_SIZE,
     row_group_scenes: int = DEFAULT_ROW_GROUP_SCENES,
     progress: bool = False,
+    extra_inputs: Sequence[str | Path] = (),
 ) -> LabelsResult:
     """Label every scene of the scene directory ``scenes`` against ``vocabulary [V, 8, 3]`` into shards at ``out``.
 
     ``candidates`` maps a scene token to its own vocabulary rows (bypassing the filter; every scene needs one).
-    ``workers`` 0 labels in this process.
+    ``workers`` 0 labels in this process. ``extra_inputs`` (the vocabulary file, ...) join ``scenes`` among the
+    inputs the output must not equal, contain or lie inside.
     """
     from tqdm import tqdm
 
@@ -185,27 +203,22 @@ def run_labels(
     total = scene_manifest.total_rows
     with ExitStack() as stack:
         remote = _Remote(str(out)) if _is_remote(out) else None
+        inputs = [scenes, *extra_inputs]
         if remote is not None:
-            directory = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="labels-")))
-            remote.check_foreign()
-            if remote.is_nonempty():
-                if overwrite:
-                    remote.fs.rm(remote.root, recursive=True)
-                elif resume:
-                    remote.download(directory)
-                else:
-                    raise ShardError(f"{out}: output directory exists and is not empty (use --resume or --overwrite)")
+            staging = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="labels-")))
+            (staging / "out").mkdir()
+            remote.prepare(staging, resume, overwrite)
+            directory, inputs = staging / "out", []
         else:
-            _check_foreign(Path(out))
-            directory = prepare_output_directory(out, resume=resume, overwrite=overwrite)
+            directory = prepare_output_directory(
+                out, kind=LABEL_SHARD_KIND, resume=resume, overwrite=overwrite, inputs=inputs
+            )
         writer = ShardWriter(
             directory, kind=LABEL_SHARD_KIND, schema=LABEL_SCHEMA, to_table=labels_to_table, config=manifest_config,
-            shard_size=shard_size, resume=resume, row_group_size=row_group_scenes,
+            shard_size=shard_size, resume=resume, overwrite=overwrite and remote is None, inputs=inputs,
+            row_group_size=row_group_scenes,
         )
-        start = writer.rows_done
         stages = StageSeconds()
-        bar = tqdm(total=total, initial=min(start, total), desc="labels", unit="scene", disable=not progress,
-                   mininterval=0.5)
 
         def tasks() -> Iterator[Task]:
             for scene in iter_scenes_from(scenes, scene_manifest, start):
@@ -217,6 +230,9 @@ def run_labels(
                     yield scene, np.asarray(candidates[scene.token])
 
         with writer:
+            start = writer.rows_done
+            bar = tqdm(total=total, initial=min(start, total), desc="labels", unit="scene", disable=not progress,
+                       mininterval=0.5)
             for labels, seconds in run_backend(backend, tasks(), vocabulary, config, workers):
                 writer.write(labels)
                 stages = stages + seconds

@@ -51,7 +51,12 @@ def _latent_shape(config: dict[str, Any], source: str) -> tuple[int, int]:
 
 
 def latent_writer(
-    directory: str | Path, config: dict[str, Any], shard_size: int, resume: bool = False
+    directory: str | Path,
+    config: dict[str, Any],
+    shard_size: int,
+    resume: bool = False,
+    overwrite: bool = False,
+    inputs: Sequence[str | Path] = (),
 ) -> ShardWriter[LatentFrame]:
     """ShardWriter of LatentFrame rows; ``config`` must name ``latent_tokens`` L and ``latent_channels`` C."""
     tokens, channels = _latent_shape(config, f"{directory}")
@@ -64,6 +69,8 @@ def latent_writer(
         config=config,
         shard_size=shard_size,
         resume=resume,
+        overwrite=overwrite,
+        inputs=inputs,
     )
 
 

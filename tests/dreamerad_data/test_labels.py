@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import signal
 import subprocess
@@ -16,6 +15,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from conftest import REPO_ROOT
+from shard_files import json_of_manifest_bytes, manifest_bytes_with_json, manifest_json
 
 from dreamerad.cli import main
 from dreamerad_data.commands.scenes import synth
@@ -123,9 +123,11 @@ def test_kill_and_resume_lose_and_duplicate_nothing(world, tmp_path):
     proc = subprocess.Popen(args, cwd=REPO_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
-        manifest = out / "manifest.json"
-        if manifest.is_file() and json.loads(manifest.read_text())["shards"]:
-            break
+        try:
+            if manifest_json(out)["shards"]:
+                break
+        except ShardError:
+            pass
         time.sleep(0.05)
     killed = proc.poll() is None
     if killed:
@@ -254,17 +256,18 @@ def test_fsspec_output_resumes_from_its_remote_manifest(world):
     root, vocabulary, _, reference = world
     url, fs = "memory://labels-resume/out", fsspec.filesystem("memory")
     run_labels(root / "scenes", vocabulary, url, config=CONFIG, workers=0, shard_size=4, row_group_scenes=2)
-    manifest = json.loads(fs.cat_file("/labels-resume/out/manifest.json"))
+    raw = fs.cat_file("/labels-resume/out/_manifest.parquet")
+    manifest = json_of_manifest_bytes(raw)
     for shard in manifest["shards"][1:]:  # as if killed after the first shard
         fs.rm(f"/labels-resume/out/{shard['file']}")
     manifest.update(shards=manifest["shards"][:1], total_rows=manifest["shards"][0]["rows"], complete=False)
-    fs.pipe_file("/labels-resume/out/manifest.json", json.dumps(manifest).encode())
+    fs.pipe_file("/labels-resume/out/_manifest.parquet", manifest_bytes_with_json(raw, manifest))
     with pytest.raises(ShardError, match="not empty"):
         run_labels(root / "scenes", vocabulary, url, config=CONFIG, workers=0, shard_size=4, row_group_scenes=2)
     resumed = run_labels(root / "scenes", vocabulary, url, config=CONFIG, workers=0, shard_size=4,
                          row_group_scenes=2, resume=True)
     assert resumed.scenes_written == N_SCENES - 4
-    final = json.loads(fs.cat_file("/labels-resume/out/manifest.json"))
+    final = json_of_manifest_bytes(fs.cat_file("/labels-resume/out/_manifest.parquet"))
     assert final["complete"] and [(s["file"], s["rows"], s["sha256"]) for s in final["shards"]] == _shard_hashes(
         reference.out
     )

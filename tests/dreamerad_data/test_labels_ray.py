@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 
 import fsspec
 import pytest
@@ -12,6 +11,7 @@ from dreamerad_data.labels.filter import FilterConfig
 from dreamerad_data.labels.job import run_labels
 from dreamerad_data.labels.pipeline import LabelConfig
 from dreamerad_data.shards import read_manifest, sha256_file
+from shard_files import json_of_manifest_bytes
 from dreamerad_data.vocab import KMeansConfig, build_vocabulary, training_futures
 
 ray = pytest.importorskip("ray")
@@ -35,7 +35,7 @@ def test_ray_backend_writes_the_same_shards_to_memory_filesystem(ray_session, tm
     remote = run_labels(tmp_path / "scenes", vocabulary, url, config=CONFIG, backend="ray", workers=2, shard_size=2)
     assert remote.scenes_total == local.scenes_total == 6
     fs = fsspec.filesystem("memory")
-    manifest = json.loads(fs.cat_file("/labels-test/out/manifest.json"))
+    manifest = json_of_manifest_bytes(fs.cat_file("/labels-test/out/_manifest.parquet"))
     expected = read_manifest(tmp_path / "local")
     assert manifest["complete"] and manifest["config"] == expected.config
     assert [(s["file"], s["sha256"]) for s in manifest["shards"]] == [(s.file, s.sha256) for s in expected.shards]

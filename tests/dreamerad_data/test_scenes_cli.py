@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess
@@ -10,8 +9,11 @@ import sys
 import time
 from pathlib import Path
 
+from shard_files import manifest_json
+
 from dreamerad_data.commands.scenes import info, show, synth
 from dreamerad_data.scene_shards import read_scenes
+from dreamerad_data.shards import ShardError
 
 
 def _cli(*args: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -46,7 +48,7 @@ def test_same_seed_gives_byte_identical_shards_and_other_seed_differs(tmp_path):
     assert a.scenes_total == b.scenes_total == 9
     assert _shard_bytes(a.out) == _shard_bytes(b.out)
     assert _shard_bytes(a.out) != _shard_bytes(c.out)
-    manifest = json.loads((a.out / "manifest.json").read_text())
+    manifest = manifest_json(a.out)
     assert manifest["config"]["seed"] == 3 and "synth_config" in manifest["config"]
 
 
@@ -83,17 +85,15 @@ def test_killed_synth_resumes_to_exactly_n_scenes_without_duplicates(tmp_path):
     )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
-        manifest_path = out / "manifest.json"
-        if manifest_path.exists():
-            try:
-                if len(json.loads(manifest_path.read_text())["shards"]) >= 2:
-                    break
-            except (json.JSONDecodeError, KeyError):
-                pass
+        try:
+            if len(manifest_json(out)["shards"]) >= 2:
+                break
+        except ShardError:
+            pass
         time.sleep(0.005)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    manifest = json.loads((out / "manifest.json").read_text())
+    manifest = manifest_json(out)
     assert manifest["complete"] is False and 0 < manifest["total_rows"] < n
     refused = _cli("scenes", "info", "--scenes", str(out), check=False)
     assert refused.returncode == 2 and "incomplete" in refused.stderr
@@ -143,17 +143,15 @@ def test_killed_grouped_synth_resumes_inside_a_group(tmp_path):
     )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
-        manifest_path = out / "manifest.json"
-        if manifest_path.exists():
-            try:
-                if len(json.loads(manifest_path.read_text())["shards"]) >= 1:
-                    break
-            except (json.JSONDecodeError, KeyError):
-                pass
+        try:
+            if len(manifest_json(out)["shards"]) >= 1:
+                break
+        except ShardError:
+            pass
         time.sleep(0.005)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    manifest = json.loads((out / "manifest.json").read_text())
+    manifest = manifest_json(out)
     assert manifest["complete"] is False and 0 < manifest["total_rows"] < n
     _cli("scenes", "synth", *args, "--out", str(out), "--resume")
     tokens = [s.token for s in read_scenes(out)]

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from shard_files import manifest_json, write_manifest_json
 
 from dreamerad_data.schema import SCENE_SCHEMA_VERSION
 from dreamerad_data.scene_shards import find_scene, open_scene_shards, read_scenes, scene_writer
@@ -19,8 +18,8 @@ def _scenes(n: int, seed: int = 0):
     return [random_scene(rng, agents=int(rng.integers(0, 4))) for _ in range(n)]
 
 
-def _write(directory, scenes, shard_size=3, resume=False, config=None):
-    with scene_writer(directory, config or {"test": 1}, shard_size, resume=resume) as writer:
+def _write(directory, scenes, shard_size=3, resume=False, config=None, overwrite=False):
+    with scene_writer(directory, config or {"test": 1}, shard_size, resume=resume, overwrite=overwrite) as writer:
         for scene in scenes[writer.rows_done :]:
             writer.write(scene)
     return writer
@@ -29,7 +28,7 @@ def _write(directory, scenes, shard_size=3, resume=False, config=None):
 def test_writer_rolls_shards_and_manifest_records_everything(tmp_path):
     scenes = _scenes(7)
     _write(tmp_path / "s", scenes)
-    manifest = json.loads((tmp_path / "s" / "manifest.json").read_text())
+    manifest = manifest_json(tmp_path / "s")
     assert [s["rows"] for s in manifest["shards"]] == [3, 3, 1]
     assert manifest["total_rows"] == 7 and manifest["complete"] is True
     assert manifest["schema_version"] == SCENE_SCHEMA_VERSION and manifest["kind"] == "scenes"
@@ -57,7 +56,7 @@ def test_interrupted_write_leaves_only_complete_shards_and_resume_completes_exac
                 if i == 6:
                     raise RuntimeError("killed")
                 writer.write(scene)
-    manifest = json.loads((out / "manifest.json").read_text())
+    manifest = manifest_json(out)
     assert manifest["complete"] is False and manifest["total_rows"] == 4  # the half-filled shard never landed
     (out / "part-00001.parquet.tmp").write_bytes(b"half a shard")  # what a kill during a write leaves
     with pytest.raises(ShardError, match="incomplete"):
@@ -79,9 +78,12 @@ def test_existing_output_directory_is_refused_without_flags(tmp_path):
     out = tmp_path / "s"
     _write(out, _scenes(2))
     with pytest.raises(ShardError, match="exists and is not empty"):
-        prepare_output_directory(out, resume=False, overwrite=False)
-    prepare_output_directory(out, resume=False, overwrite=True)
-    assert not any(out.iterdir())
+        prepare_output_directory(out, kind="scenes", resume=False, overwrite=False)
+    with pytest.raises(ShardError, match="exists and is not empty"):
+        _write(out, _scenes(1))
+    _write(out, _scenes(1), overwrite=True)
+    assert sorted(p.name for p in out.iterdir()) == ["_manifest.parquet", "part-00000.parquet"]
+    assert len(list(read_scenes(out))) == 1
 
 
 def test_truncated_shard_is_named(tmp_path):
@@ -99,9 +101,9 @@ def test_corrupt_shard_with_matching_manifest_hash_is_named(tmp_path):
     _write(out, _scenes(4))
     shard = out / "part-00000.parquet"
     shard.write_bytes(b"PAR1 this is not parquet PAR1")
-    manifest = json.loads((out / "manifest.json").read_text())
+    manifest = manifest_json(out)
     manifest["shards"][0]["sha256"] = sha256_file(shard)
-    (out / "manifest.json").write_text(json.dumps(manifest))
+    write_manifest_json(out, manifest)
     with pytest.raises(ShardError, match=r"part-00000\.parquet: not a readable Parquet file"):
         list(read_scenes(out))
 
@@ -109,15 +111,15 @@ def test_corrupt_shard_with_matching_manifest_hash_is_named(tmp_path):
 def test_manifest_disagreeing_with_files_is_named(tmp_path):
     out = tmp_path / "s"
     _write(out, _scenes(4))
-    manifest = json.loads((out / "manifest.json").read_text())
+    manifest = manifest_json(out)
     manifest["shards"][0]["rows"] = 2
     manifest["total_rows"] = 3
-    (out / "manifest.json").write_text(json.dumps(manifest))
+    write_manifest_json(out, manifest)
     with pytest.raises(ShardError, match=r"part-00000\.parquet: 3 rows, the manifest says 2"):
         list(read_scenes(out))
     manifest["shards"][0]["rows"] = 3
     manifest["total_rows"] = 4
-    (out / "manifest.json").write_text(json.dumps(manifest))
+    write_manifest_json(out, manifest)
     (out / "part-00001.parquet").unlink()
     with pytest.raises(ShardError, match="listed in the manifest but missing"):
         list(read_scenes(out))
@@ -126,18 +128,18 @@ def test_manifest_disagreeing_with_files_is_named(tmp_path):
 def test_schema_version_mismatch_in_manifest_is_named(tmp_path):
     out = tmp_path / "s"
     _write(out, _scenes(1))
-    manifest = json.loads((out / "manifest.json").read_text())
+    manifest = manifest_json(out)
     manifest["schema_version"] = 99
-    (out / "manifest.json").write_text(json.dumps(manifest))
-    with pytest.raises(ShardError, match=f"manifest.json: schema version 99, this toolkit reads version {SCENE_SCHEMA_VERSION}"):
+    write_manifest_json(out, manifest)
+    with pytest.raises(ShardError, match=f"_manifest.parquet: schema version 99, this toolkit reads version {SCENE_SCHEMA_VERSION}"):
         list(read_scenes(out))
 
 
 def test_malformed_manifest_is_named(tmp_path):
     out = tmp_path / "s"
     _write(out, _scenes(1))
-    (out / "manifest.json").write_text("{not json")
-    with pytest.raises(ShardError, match="manifest.json: unreadable manifest"):
+    (out / "_manifest.parquet").write_bytes(b"{not parquet")
+    with pytest.raises(ShardError, match="_manifest.parquet: unreadable manifest"):
         list(read_scenes(out))
     with pytest.raises(ShardError, match="manifest not found"):
         list(read_scenes(tmp_path))

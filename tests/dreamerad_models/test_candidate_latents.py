@@ -3,10 +3,10 @@ candidate's LQR + bicycle states as the scorer simulates them; poses_to_frame_ac
 
 from __future__ import annotations
 
-import json
 
 import numpy as np
 import pytest
+from shard_files import manifest_json
 import torch
 from click.testing import CliRunner
 
@@ -72,8 +72,8 @@ def test_every_valid_candidate_gets_a_clip_with_id_one_plus_its_vocabulary_index
         expected |= {(scene.token, 0)} | {(scene.token, 1 + int(i)) for i in label["candidate_index"][label["valid"]]}
     assert set(world["clips"]) == expected
     assert world["rows"] == 12 * len(expected)
-    manifest = json.loads((world["root"] / "lat" / "manifest.json").read_text())
-    label_manifest = json.loads((world["root"] / "labels" / "manifest.json").read_text())
+    manifest = manifest_json(world["root"] / "lat")
+    label_manifest = manifest_json(world["root"] / "labels")
     assert manifest["config"]["trajectories"] == "human+candidates"
     assert manifest["config"]["vocabulary"] == label_manifest["config"]["vocabulary"]
 

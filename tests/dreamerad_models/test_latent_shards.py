@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import json
 
 import numpy as np
 import pytest
+from shard_files import manifest_json, write_manifest_json
 
 from dreamerad_data.latents import FRAMES, LatentFrame, LatentShardError, latent_writer, read_latent_clips
 from dreamerad_data.shards import ShardError
@@ -35,7 +35,7 @@ def test_clips_round_trip_across_shards_in_any_row_order(tmp_path):
         assert clip.latents.shape == (12, L, C) and clip.latents.dtype == np.float16
         np.testing.assert_allclose(clip.latents[:, 0, 0], np.array(FRAMES) / 8, atol=1e-3)
         np.testing.assert_array_equal(clip.actions[:, 0], np.array(FRAMES, dtype=np.float32))
-    manifest = json.loads((tmp_path / "l" / "manifest.json").read_text())
+    manifest = manifest_json(tmp_path / "l")
     assert manifest["kind"] == "latents" and manifest["config"]["latent_tokens"] == L
 
 
@@ -71,10 +71,9 @@ def test_frame_outside_the_window_is_refused_when_written():
 
 def test_manifest_shape_that_disagrees_with_the_column_is_named(tmp_path):
     path = _write(tmp_path / "l", _frames("a"))
-    manifest_path = path / "manifest.json"
-    manifest = json.loads(manifest_path.read_text())
+    manifest = manifest_json(path)
     manifest["config"]["latent_channels"] = C + 1
-    manifest_path.write_text(json.dumps(manifest))
+    write_manifest_json(path, manifest)
     with pytest.raises(LatentShardError, match=r"expected fixed_size_list<halffloat, 16> \(L=4 x C=4"):
         list(read_latent_clips(path))
 

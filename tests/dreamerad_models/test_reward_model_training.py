@@ -3,11 +3,11 @@ imagination (cached or in memory) -> training, evaluation, the CLI, reward_logit
 
 from __future__ import annotations
 
-import json
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from shard_files import manifest_json
 import torch
 from click.testing import CliRunner
 
@@ -118,7 +118,7 @@ def test_rollout_cache_keeps_history_and_actions_and_equals_imagination_in_memor
     source = [c for c in read_latent_clips(root / "latents") if c.trajectory_id >= 1]
     cached = list(read_latent_clips(cache.out))
     assert cache.clips == len(source) == len(cached) == TRAIN_SCENES * (V - 1) and cache.rows == 12 * len(source)
-    manifest = json.loads((cache.out / "manifest.json").read_text())["config"]
+    manifest = manifest_json(cache.out)["config"]
     assert manifest["source"] == "world_model_rollout" and manifest["world_model"]["preset"] == "tiny"
     assert manifest["vocabulary"]["hash"] == vocabulary_hash(vocabulary) and manifest["rollout"]["seed"] == config.seed
     for a, b in zip(source, cached):
