@@ -1,30 +1,46 @@
 """Label throughput end to end (filter + simulate + 8-horizon scoring + Parquet writing), one core, per stage.
 
-Usage: python benchmarks/bench_labels.py [--scenes 40] [--k 256] [--seed 0]
+Usage: python benchmarks/bench_labels.py [--scenes 40] [--k 256] [--seed 0] [--baseline-tree DIR --rounds 3]
 The vocabulary is an analytic 8192-entry arc lattice (32 speeds x 256 curvatures), so that >= K candidates
 survive the filter without the 100k scenes a k-means 8192 vocabulary needs. Prints ms per scene per stage (wall),
 process CPU time per scene, scenes/s on one core and the ratio to the 5 scenes/s/core target.
+
+``--baseline-tree DIR`` (a checkout of another version, e.g. ``git worktree add DIR <commit>``) times that version
+and this one in the same run, each only through its command line, so that a change to the data layer (shards,
+label schema) on either side does not break the comparison: per tree, ``python -m dreamerad scenes synth`` writes
+the same ``--scenes`` scenes (same seed) and a one-scene set, then every round runs ``python -m dreamerad labels
+--workers 0`` (one process, BLAS pinned to one thread) on both sets with the same vocabulary file, in a child
+process with ``PYTHONPATH=<tree>`` and a working directory outside both trees, the trees taking turns (the first
+one alternates between rounds). Throughput is scenes / CPU time of the child (user + system); the one-scene run
+measures the fixed cost (interpreter, imports, vocabulary, writer), which is subtracted:
+(N - 1) / (CPU(N) - CPU(1)). Prints both throughputs and this tree / baseline per round, the median over
+``--rounds`` and whether it meets the 0.95 bar; the ratio with the fixed cost included is printed beside it.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import re
+import resource
+import shutil
+import subprocess
+import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import threadpool_limits
-
-from dreamerad_data.commands.scenes import synth
-from dreamerad_data.labels.filter import FilterConfig, filter_vocabulary
-from dreamerad_data.labels.job import run_labels
-from dreamerad_data.labels.pipeline import LabelConfig
-from dreamerad_data.scene_shards import read_scenes
-from eval.pdm.simulate import SimulatorConfig, simulate_states, trajectory_to_states
 
 #: Throughput the labels issue asks for [scenes/s per core, 256 candidates x 8 horizons, incl. writing].
 TARGET_SCENES_PER_S = 5.0
+#: With --baseline-tree: the bar for this tree's throughput against the baseline's (median of the rounds).
+MIN_RATIO_TO_BASELINE = 0.95
+REPO_ROOT = Path(__file__).resolve().parents[1]
+BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS",
+                    "NUMEXPR_NUM_THREADS")
+WROTE_LINE = re.compile(r"^labels: wrote (\d+) scenes", re.M)
 
 
 def arc_vocabulary(num_speeds: int = 32, num_curvatures: int = 256) -> np.ndarray:
@@ -40,12 +56,115 @@ def arc_vocabulary(num_speeds: int = 32, num_curvatures: int = 256) -> np.ndarra
     return np.stack([x, y, heading], axis=-1)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--scenes", type=int, default=40)
-    parser.add_argument("--k", type=int, default=256)
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
+@dataclass(frozen=True)
+class CliRun:
+    """One child process running a tree's ``dreamerad`` command: its wall and CPU (user + system) seconds."""
+
+    wall_s: float
+    cpu_s: float
+    stdout: str
+
+
+def _run_cli(tree: Path, cwd: Path, *args: str) -> CliRun:
+    """``python -m dreamerad ARGS`` of ``tree`` in a child process, one BLAS thread, timed by getrusage deltas."""
+    env = dict(os.environ, PYTHONPATH=str(tree), **{var: "1" for var in BLAS_THREAD_VARS})
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    done = subprocess.run([sys.executable, "-m", "dreamerad", *args], env=env, cwd=cwd, capture_output=True,
+                          text=True)
+    wall_s = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if done.returncode != 0:
+        raise RuntimeError(f"dreamerad {' '.join(args)} failed in {tree}:\n{done.stdout}{done.stderr[-4000:]}")
+    cpu_s = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return CliRun(wall_s=wall_s, cpu_s=cpu_s, stdout=done.stdout)
+
+
+def _scene_tokens(scenes_dir: Path) -> list[str] | None:
+    """The ``token`` column of every Parquet file under ``scenes_dir``, sorted (None where no file has one)."""
+    import pyarrow.parquet as pq
+
+    tokens, found = [], False
+    for path in sorted(scenes_dir.rglob("*.parquet")):
+        if "token" in pq.read_schema(path).names:
+            found = True
+            tokens += pq.read_table(path, columns=["token"]).column("token").to_pylist()
+    return sorted(tokens) if found else None
+
+
+def _label(tree: Path, work: Path, scenes_dir: Path, vocab: Path, out: Path, count: int,
+           args: argparse.Namespace) -> CliRun:
+    """``dreamerad labels --workers 0`` of ``tree`` on ``count`` scenes into ``out`` (removed afterwards)."""
+    run = _run_cli(tree, work, "labels", "--scenes", str(scenes_dir), "--vocab", str(vocab), "--out", str(out),
+                   "--workers", "0", "--k", str(args.k), "--shard-size", str(max(args.scenes // 2, 1)))
+    shutil.rmtree(out, ignore_errors=True)
+    match = WROTE_LINE.search(run.stdout)
+    if match is not None and int(match.group(1)) != count:
+        raise RuntimeError(f"labels of {tree} wrote {match.group(1)} of {count} scenes")
+    return run
+
+
+def _compare(args: argparse.Namespace) -> None:
+    """Label throughput of this tree and ``--baseline-tree``, each through its own CLI, alternating rounds."""
+    trees = {"baseline": args.baseline_tree.resolve(), "this tree": REPO_ROOT}
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        vocab = work / "vocab.npy"
+        np.save(vocab, arc_vocabulary())
+        scene_sets = {}
+        for name, tree in trees.items():
+            for count in (args.scenes, 1):
+                out = work / f"scenes-{name.replace(' ', '-')}-{count}"
+                _run_cli(tree, work, "scenes", "synth", "--n", str(count), "--seed", str(args.seed), "--split",
+                         "train", "--out", str(out), "--shard-size", str(max(args.scenes // 2, 1)))
+                scene_sets[name, count] = out
+        tokens = {name: _scene_tokens(scene_sets[name, args.scenes]) for name in trees}
+        if None in tokens.values():
+            print(f"scene sets: {args.scenes} scenes per tree, same seed (no token column to compare)")
+        elif tokens["baseline"] != tokens["this tree"]:
+            raise RuntimeError(f"the two trees synthesise different scenes from --seed {args.seed}")
+        else:
+            print(f"scene sets: {args.scenes} scenes per tree, the same tokens in both")
+
+        def label(name: str, count: int, tag: str) -> CliRun:
+            out = work / f"labels-{name.replace(' ', '-')}-{tag}-{count}"
+            return _label(trees[name], work, scene_sets[name, count], vocab, out, count, args)
+
+        for name in trees:  # warm-up: byte-compiles each tree's modules, fills the page cache
+            label(name, 1, "warm-up")
+        print(f"labels --workers 0 --k {args.k}: scenes/s = (N - 1) / (CPU of the {args.scenes}-scene run - CPU "
+              f"of the one-scene run), CPU of the child process")
+        ratios, ratios_with_fixed = [], []
+        for round_idx in range(args.rounds):
+            rate, rate_with_fixed = {}, {}
+            order = list(trees) if round_idx % 2 == 0 else list(trees)[::-1]
+            for name in order:
+                fixed, full = label(name, 1, f"round{round_idx}"), label(name, args.scenes, f"round{round_idx}")
+                rate[name] = (args.scenes - 1) / max(full.cpu_s - fixed.cpu_s, 1e-9)
+                rate_with_fixed[name] = args.scenes / full.cpu_s
+                print(f"round {round_idx + 1}  {name:9s} {rate[name]:6.2f} scenes/s CPU  (with the fixed cost "
+                      f"{fixed.cpu_s:.2f} s: {rate_with_fixed[name]:5.2f} scenes/s; wall {full.wall_s:5.1f} s)")
+            ratios.append(rate["this tree"] / rate["baseline"])
+            ratios_with_fixed.append(rate_with_fixed["this tree"] / rate_with_fixed["baseline"])
+            print(f"round {round_idx + 1}  this tree / baseline: {ratios[-1]:.3f}  "
+                  f"(with the fixed cost: {ratios_with_fixed[-1]:.3f})")
+    median = float(np.median(ratios))
+    verdict = "met" if median >= MIN_RATIO_TO_BASELINE else "missed"
+    print(f"median of {args.rounds} rounds, this tree / baseline: {median:.3f}  (with the fixed cost: "
+          f"{float(np.median(ratios_with_fixed)):.3f}); bar >= {MIN_RATIO_TO_BASELINE:g}: {verdict}")
+
+
+def _single_tree(args: argparse.Namespace) -> None:
+    """This tree's label pipeline in this process, per stage."""
+    from threadpoolctl import threadpool_limits
+
+    from dreamerad_data.commands.scenes import synth
+    from dreamerad_data.labels.filter import FilterConfig, filter_vocabulary
+    from dreamerad_data.labels.job import run_labels
+    from dreamerad_data.labels.pipeline import LabelConfig
+    from dreamerad_data.scene_shards import read_scenes
+    from eval.pdm.simulate import SimulatorConfig, simulate_states, trajectory_to_states
+
     vocabulary = arc_vocabulary()
     config = LabelConfig(filter=FilterConfig(k=args.k))
     with tempfile.TemporaryDirectory() as tmp:
@@ -84,6 +203,25 @@ def main() -> None:
     print(f"process CPU {1000 * cpu_s / n:.1f} ms/scene = {n / cpu_s:.2f} scenes/s/core (robust to a busy machine)")
     print(f"end to end {1000 * result.wall_s / n:.1f} ms/scene = {rate:.2f} scenes/s/core, "
           f"{rate / TARGET_SCENES_PER_S:.2f} x the {TARGET_SCENES_PER_S:g} scenes/s/core target")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--scenes", type=int, default=40)
+    parser.add_argument("--k", type=int, default=256)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--baseline-tree", type=Path, default=None,
+                        help="Checkout of another version: time its `dreamerad labels` and this tree's, alternating.")
+    parser.add_argument("--rounds", type=int, default=3, help="Rounds with --baseline-tree.")
+    args = parser.parse_args()
+    if args.baseline_tree is not None:
+        if not (args.baseline_tree / "dreamerad" / "__main__.py").is_file():
+            parser.error(f"--baseline-tree {args.baseline_tree}: no dreamerad/__main__.py there")
+        if args.scenes < 2 or args.rounds < 1:
+            parser.error("--baseline-tree needs --scenes >= 2 and --rounds >= 1")
+        _compare(args)
+        return
+    _single_tree(args)
 
 
 if __name__ == "__main__":

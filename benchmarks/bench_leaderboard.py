@@ -40,7 +40,7 @@ def _evaluate(scenes: Path, work: Path, workers: int, human_filter: bool):
     submission = write_submission_table(Submission(human), work / f"human-{workers}.parquet")
     cpu0, start = time.process_time(), time.perf_counter()
     result = run_evaluate(scenes, submission, work / f"out-{workers}", options=EvaluateOptions(
-        human_filter=human_filter, workers=workers, progress=False))
+        human_filter=human_filter, workers=workers, progress=False), overwrite=True)
     return result, time.perf_counter() - start, time.process_time() - cpu0
 
 

@@ -75,6 +75,10 @@ class OutputLock:
         self.stale: Holder | None = None
         self._fd: int | None = None
 
+    def _held_by(self, holder: Holder | None) -> str:
+        who = holder.describe() if holder else "a process that has not written its record yet"
+        return f"{self.output}: another writer holds it ({who}; lock {self.path}); wait for it or stop it"
+
     def acquire(self) -> OutputLock:
         """Take the lock or raise OutputLocked naming the holder; never waits."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -85,10 +89,7 @@ class OutputLock:
             except BlockingIOError:
                 holder = _read_holder(fd)
                 os.close(fd)
-                who = holder.describe() if holder else "a process that has not written its record yet"
-                raise OutputLocked(
-                    f"{self.output}: another writer holds it ({who}; lock {self.path}); wait for it or stop it"
-                ) from None
+                raise OutputLocked(self._held_by(holder)) from None
             try:  # the file may have been removed by a holder that just finished: lock the file at the path
                 same = os.stat(self.path).st_ino == os.fstat(fd).st_ino
             except FileNotFoundError:
@@ -104,6 +105,19 @@ class OutputLock:
         os.fsync(fd)
         self._fd = fd
         return self
+
+    def check_free(self) -> None:
+        """Raise OutputLocked naming the holder when another process holds the lock now; creates nothing."""
+        try:
+            fd = os.open(self.path, os.O_RDONLY)
+        except FileNotFoundError:
+            return
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise OutputLocked(self._held_by(_read_holder(fd))) from None
+        finally:
+            os.close(fd)
 
     def release(self) -> None:
         """Remove the lock file and drop the lock (no-op when not held)."""

@@ -312,6 +312,10 @@ def prepare_output_directory(
     if resume and overwrite:
         raise ShardError(f"{path}: --resume and --overwrite exclude each other")
     check_outside_inputs(path, inputs)
+    try:
+        OutputLock(path).check_free()
+    except OutputLocked as exc:
+        raise ShardError(str(exc)) from None
     if owned_files(path, kind) is not None and not (resume or overwrite):
         raise ShardError(f"{path}: output directory exists and is not empty (use --resume or --overwrite)")
     return path
@@ -374,7 +378,7 @@ class ShardWriter(Generic[Row]):
             raise ShardError(f"{self.directory}: output directory exists and is not empty (use --resume or --overwrite)")
         if owned is not None and self.resume:
             self._check_resumable(owned.manifest)
-            verify_shards(self.directory, owned.manifest)
+            verify_shards(self.directory, owned.manifest, schema=self.schema)
             self.manifest = replace(self.manifest, shards=owned.manifest.shards)
             doomed: tuple[Path, ...] = owned.pending + owned.temporary
         elif owned is not None:
@@ -472,8 +476,27 @@ class ShardWriter(Generic[Row]):
             self._lock.release()
 
 
-def verify_shards(directory: str | Path, manifest: Manifest, *, check_hash: bool = True) -> None:
-    """Every listed shard exists, hashes as recorded and has the recorded row count; no unlisted shard files."""
+def schema_difference(actual: pa.Schema, expected: pa.Schema) -> str | None:
+    """The first column that is missing, unexpected or of another type (naming both types), or None."""
+    for want in expected:
+        if want.name not in actual.names:
+            return f"column {want.name!r} is missing (expected {want.type})"
+        got = actual.field(want.name)
+        if not got.type.equals(want.type):
+            return f"column {want.name!r} is {got.type}, expected {want.type}"
+    extra = [name for name in actual.names if name not in expected.names]
+    if extra:
+        return f"column {extra[0]!r} is not in the schema"
+    if actual.names != expected.names:
+        return "columns are in another order than the schema's"
+    return None
+
+
+def verify_shards(
+    directory: str | Path, manifest: Manifest, *, check_hash: bool = True, schema: pa.Schema | None = None
+) -> None:
+    """Every listed shard exists, hashes as recorded, has the recorded row count and (when ``schema`` is given) that
+    schema's columns and types; no unlisted shard files."""
     directory = Path(directory)
     listed = {s.file for s in manifest.shards}
     for entry in manifest.shards:
@@ -483,28 +506,47 @@ def verify_shards(directory: str | Path, manifest: Manifest, *, check_hash: bool
         if check_hash and sha256_file(path) != entry.sha256:
             raise ShardError(f"{path}: sha256 differs from the manifest (file changed or corrupt)")
         try:
-            rows = pq.ParquetFile(path).metadata.num_rows
+            parquet = pq.ParquetFile(path)
+            rows, actual = parquet.metadata.num_rows, parquet.schema_arrow
         except Exception as exc:  # pyarrow raises several types for corrupt files
             raise ShardError(f"{path}: not a readable Parquet file ({exc})") from None
         if rows != entry.rows:
             raise ShardError(f"{path}: {rows} rows, the manifest says {entry.rows}")
+        difference = None if schema is None else schema_difference(actual, schema)
+        if difference is not None:
+            raise ShardError(f"{path}: {difference}")
     extra = sorted(p.name for p in directory.glob("part-*.parquet") if p.name not in listed)
     if extra and manifest.complete:
         raise ShardError(f"{directory / extra[0]}: shard file not listed in the manifest")
 
 
-def open_shards(directory: str | Path, *, kind: str, schema: pa.Schema, check_hash: bool = True) -> Manifest:
-    """Read and verify a shard directory of ``kind`` in ``schema``'s version; returns its manifest."""
+#: The schema a directory's shards must have, from its manifest and the manifest's file name (for errors).
+ExpectedSchema = Callable[[Manifest, str], pa.Schema]
+
+
+def open_shards(
+    directory: str | Path, *, kind: str, schema: pa.Schema | ExpectedSchema, check_hash: bool = True
+) -> Manifest:
+    """Read and verify a shard directory of ``kind``: complete, every shard as listed and in the expected schema
+    (``schema``, of the version in its metadata, or what ``schema(manifest, source)`` derives, raising for a version
+    it cannot read); returns its manifest."""
     manifest = read_manifest(directory)
-    source = manifest_source(directory)
+    source = str(manifest_source(directory))
     if manifest.kind != kind:
         raise ShardError(f"{source}: holds {manifest.kind!r} shards, expected {kind!r}")
-    want = int((schema.metadata or {}).get(b"schema_version", b"0"))
-    if manifest.schema_version != want:
-        raise ShardError(f"{source}: schema version {manifest.schema_version}, this toolkit reads version {want}")
+    if isinstance(schema, pa.Schema):
+        want = int((schema.metadata or {}).get(b"schema_version", b"0"))
+        if manifest.schema_version != want:
+            raise ShardError(f"{source}: schema version {manifest.schema_version}, this toolkit reads version {want}")
+        expected = schema
+    else:
+        try:
+            expected = schema(manifest, source)
+        except ValueError as exc:
+            raise ShardError(str(exc)) from None
     if not manifest.complete:
         raise ShardError(f"{source}: incomplete (an interrupted job; re-run it with --resume)")
-    verify_shards(directory, manifest, check_hash=check_hash)
+    verify_shards(directory, manifest, check_hash=check_hash, schema=expected)
     return manifest
 
 

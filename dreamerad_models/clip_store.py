@@ -17,15 +17,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dreamerad_data.latents import (
-    FRAMES,
-    LATENT_SCHEMA,
-    LATENT_SHARD_KIND,
-    LatentClip,
-    iter_latent_clips,
-    read_latent_clips,
-)
-from dreamerad_data.shards import open_shards
+from dreamerad_data.latents import FRAMES, LatentClip, iter_latent_clips, read_latent_clips
+from dreamerad_data.latents.reader import open_latent_shards
 
 
 @dataclass(frozen=True)
@@ -96,7 +89,7 @@ def in_memory_clips(directory: str | Path) -> ClipStore:
 def shard_passes(directory: str | Path, seed: int) -> Iterator[LatentClip]:
     """The clips of ``directory`` pass after pass without end, pass k in the shard order of a permutation drawn
     from (seed, k); shard hashes are checked on the first pass."""
-    manifest = open_shards(directory, kind=LATENT_SHARD_KIND, schema=LATENT_SCHEMA, check_hash=False)
+    manifest = open_latent_shards(directory, check_hash=False)
     num_shards = len(manifest.shards)  # the hashes are checked once, by the first pass
     k = 0
     while True:
@@ -110,7 +103,7 @@ def streaming_clips(directory: str | Path, capacity: int, seed: int) -> ClipStor
     that (their frames / 12), it is ``in_memory_clips``: every clip once, no refills."""
     if capacity < 1:
         raise ValueError(f"--buffer-clips must be >= 1, got {capacity}")
-    frames = open_shards(directory, kind=LATENT_SHARD_KIND, schema=LATENT_SCHEMA, check_hash=False).total_rows
+    frames = open_latent_shards(directory, check_hash=False).total_rows
     if frames // len(FRAMES) <= capacity:
         return in_memory_clips(directory)
     stream = shard_passes(directory, seed)

@@ -56,13 +56,14 @@ def evaluate_policy(
     checkpoint: str | Path | Policy, scenes: str | Path, latents: str | Path, out: str | Path, name: str,
     workers: int = 1,
 ) -> PolicyEvaluation:
-    """Write ``out/<name>.parquet`` (the policy's submission) and its leaderboard outputs under ``out/<name>/``."""
+    """Write ``out/<name>.parquet`` (the policy's submission) and its leaderboard outputs under ``out/<name>/``
+    (an earlier evaluation there is replaced; evaluate's ownership rule refuses anything else in it)."""
     policy = checkpoint if isinstance(checkpoint, Policy) else load_policy(checkpoint)[0]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = write_submission_table(policy_submission(policy, scenes, latents, name), out / f"{name}.parquet")
     options = EvaluateOptions(workers=workers, progress=False)
-    return PolicyEvaluation(path, run_evaluate(scenes, path, out / name, "epdms", options))
+    return PolicyEvaluation(path, run_evaluate(scenes, path, out / name, "epdms", options, overwrite=True))
 
 
 def epdms_table(summaries: Mapping[str, Summary]) -> str:

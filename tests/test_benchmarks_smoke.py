@@ -42,6 +42,14 @@ def test_world_model_benchmark_quick_prints_its_verdicts_and_leaves_the_strip_al
     assert (strip.read_bytes() if strip.is_file() else None) == before  # --quick writes its strip elsewhere
 
 
+def test_labels_benchmark_against_a_baseline_tree_prints_the_ratio_and_the_bar():
+    """This tree as its own baseline: both go through `python -m dreamerad`, so the mode runs without a second tree."""
+    out = _run("bench_labels.py", "--scenes", "3", "--rounds", "1", "--baseline-tree", str(REPO_ROOT))
+    assert "scene sets: 3 scenes per tree, the same tokens in both" in out
+    assert "round 1  this tree / baseline:" in out
+    assert "median of 1 rounds, this tree / baseline:" in out and "bar >= 0.95:" in out
+
+
 @pytest.mark.parametrize("script", sorted(p.name for p in (REPO_ROOT / "benchmarks").glob("*.py")))
 def test_benchmark_help_lists_its_options(script):
     """Every benchmark's --help renders (argparse formats help strings with %, which a stray % breaks)."""

@@ -53,6 +53,7 @@ def import_navsim_cache(
     """
     if split not in SPLITS:
         raise ValueError(f"--split must be one of {', '.join(SPLITS)}, got {split!r}")
+    directory = prepare_output_directory(out, kind=SCENE_SHARD_KIND, resume=False, overwrite=overwrite, inputs=[cache])
     index = read_cache_index(cache)
     bad: list[BadEntry] = []
     for path in index.unlisted:
@@ -60,7 +61,6 @@ def import_navsim_cache(
         if not skip_bad:
             raise error
         bad.append(BadEntry.from_error(error))
-    directory = prepare_output_directory(out, kind=SCENE_SHARD_KIND, resume=False, overwrite=overwrite, inputs=[cache])
     config = {
         "importer": IMPORTER,
         "cache": Path(cache).name,

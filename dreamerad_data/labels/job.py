@@ -9,6 +9,8 @@ shard by shard, each before the manifest that lists it.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import hashlib
 import tempfile
 import time
@@ -19,10 +21,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 
 from dreamerad_data.labels.backends import Task, run_backend
 from dreamerad_data.labels.pipeline import DEFAULT_LABEL_CONFIG, LabelConfig, StageSeconds
-from dreamerad_data.labels.schema import LABEL_SCHEMA, LABEL_SHARD_KIND, labels_to_table
+from dreamerad_data.labels.schema import LABEL_SHARD_KIND, label_schema, labels_to_table
 from dreamerad_data.scene import Scene
 from dreamerad_data.scene_shards import open_scene_shards
 from dreamerad_data.schema import table_to_scenes
@@ -32,6 +35,7 @@ from dreamerad_data.shards import (
     Manifest,
     ShardError,
     ShardWriter,
+    manifest_bytes,
     prepare_output_directory,
     read_manifest,
     read_shard,
@@ -104,6 +108,7 @@ class _Remote:
         self.fs, self.root = fsspec.core.url_to_fs(url)
         self.url = url
         self.uploaded: set[str] = set()
+        self.pending: list[str] = []
 
     def _names(self) -> list[str]:
         if not self.fs.exists(self.root):
@@ -125,8 +130,12 @@ class _Remote:
         if manifest.kind != LABEL_SHARD_KIND:
             raise ShardError(f"{self.url}: --out holds {manifest.kind!r} shards, not {LABEL_SHARD_KIND!r}; choose another URL")
         own = {s.file for s in manifest.shards} | {MANIFEST_NAME, LEGACY_MANIFEST_NAME}
+        pending = {s.file: s.sha256 for s in manifest.pending}
+        self.pending = []
         for name in names:
-            if name not in own:
+            if name in pending and hashlib.sha256(self.fs.cat_file(f"{self.root}/{name}")).hexdigest() == pending[name]:
+                self.pending.append(name)  # uploaded, not yet listed: this writer's own
+            elif name not in own:
                 raise ShardError(f"{self.url}/{name}: not listed by the label manifest there; refusing to touch {self.url}")
         return manifest
 
@@ -139,7 +148,7 @@ class _Remote:
         if manifest is None:
             return
         if overwrite:
-            for name in [s.file for s in manifest.shards] + [MANIFEST_NAME, LEGACY_MANIFEST_NAME]:
+            for name in [s.file for s in manifest.shards] + self.pending + [MANIFEST_NAME, LEGACY_MANIFEST_NAME]:
                 if self.fs.exists(f"{self.root}/{name}"):
                     self.fs.rm(f"{self.root}/{name}")
         elif resume:
@@ -151,13 +160,18 @@ class _Remote:
         else:
             raise ShardError(f"{self.url}: output directory exists and is not empty (use --resume or --overwrite)")
 
-    def sync(self, staging: Path, manifest: Manifest) -> None:
-        """Upload listed shards not yet uploaded, then the manifest."""
+    def sync(self, staging: Path, manifest: Manifest, schema: pa.Schema) -> None:
+        """Upload listed shards not yet uploaded, each after a manifest that lists it as pending, then the
+        manifest."""
         self.fs.makedirs(self.root, exist_ok=True)
+        listed = tuple(s for s in manifest.shards if s.file in self.uploaded)
         for entry in manifest.shards:
             if entry.file not in self.uploaded:
+                before = dataclasses.replace(manifest, shards=listed, pending=(entry,), complete=False)
+                self.fs.pipe_file(f"{self.root}/{MANIFEST_NAME}", manifest_bytes(before, schema))
                 self.fs.pipe_file(f"{self.root}/{entry.file}", (staging / entry.file).read_bytes())
                 self.uploaded.add(entry.file)
+                listed += (entry,)
         self.fs.pipe_file(f"{self.root}/{MANIFEST_NAME}", (staging / MANIFEST_NAME).read_bytes())
         if self.fs.exists(f"{self.root}/{LEGACY_MANIFEST_NAME}"):
             self.fs.rm(f"{self.root}/{LEGACY_MANIFEST_NAME}")
@@ -191,11 +205,15 @@ def run_labels(
     vocabulary = check_vocabulary(vocabulary, "vocabulary")
     started = time.perf_counter()
     scene_manifest = open_scene_shards(scenes)
+    # K of the label table: the filter's K, or the largest given candidate set (smaller ones are padded)
+    table_k = config.filter.k if candidates is None else max((len(c) for c in candidates.values()), default=1)
+    schema = label_schema(table_k, config.horizons_s)
     manifest_config: dict[str, Any] = {
         "producer": "dreamerad_data.labels",
         "scenes": scenes_fingerprint(scene_manifest),
         "vocabulary": {"hash": vocabulary_hash(vocabulary), "size": int(vocabulary.shape[0])},
         "candidates": "filter" if candidates is None else f"given:{candidate_sets_hash(candidates)}",
+        "k": table_k,
         "labels": config.to_json(),
         "shard_size": shard_size,
         "row_group_scenes": row_group_scenes,
@@ -214,7 +232,8 @@ def run_labels(
                 out, kind=LABEL_SHARD_KIND, resume=resume, overwrite=overwrite, inputs=inputs
             )
         writer = ShardWriter(
-            directory, kind=LABEL_SHARD_KIND, schema=LABEL_SCHEMA, to_table=labels_to_table, config=manifest_config,
+            directory, kind=LABEL_SHARD_KIND, schema=schema, to_table=functools.partial(labels_to_table, schema=schema),
+            config=manifest_config,
             shard_size=shard_size, resume=resume, overwrite=overwrite and remote is None, inputs=inputs,
             row_group_size=row_group_scenes,
         )
@@ -238,10 +257,10 @@ def run_labels(
                 stages = stages + seconds
                 bar.update(1)
                 if remote is not None and len(writer.manifest.shards) > len(remote.uploaded):
-                    remote.sync(directory, writer.manifest)
+                    remote.sync(directory, writer.manifest, writer.schema)
         bar.close()
         if remote is not None:
-            remote.sync(directory, writer.manifest)
+            remote.sync(directory, writer.manifest, writer.schema)
     return LabelsResult(
         out=str(out), scenes_total=writer.rows_done, scenes_written=writer.rows_done - start,
         shards=len(writer.manifest.shards), stages=stages, wall_s=time.perf_counter() - started,

@@ -13,15 +13,22 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 
-from dreamerad_data.labels.schema import LABEL_SCHEMA, LABEL_SHARD_KIND, table_to_labels
+from dreamerad_data.labels.schema import LABEL_SHARD_KIND, expected_label_schema, table_to_labels
 from dreamerad_data.shards import Manifest, ShardError, open_shards
 
 
 def open_label_shards(directory: str | Path, check_hash: bool = True) -> Manifest:
-    """Verify a label shard directory and return its manifest (ShardError naming the file otherwise)."""
-    return open_shards(directory, kind=LABEL_SHARD_KIND, schema=LABEL_SCHEMA, check_hash=check_hash)
+    """Verify a label shard directory (schema version 2, or 1) and return its manifest (ShardError naming the file
+    otherwise)."""
+    return open_shards(directory, kind=LABEL_SHARD_KIND, schema=label_shard_schema, check_hash=check_hash)
+
+
+def label_shard_schema(manifest: Manifest, source: str) -> pa.Schema:
+    """The schema the shards of a label directory with ``manifest`` must have."""
+    return expected_label_schema(manifest.schema_version, manifest.config, source)
 
 
 @dataclass(frozen=True)

@@ -1,15 +1,19 @@
-"""The label table: one versioned Arrow schema, one row per scene, candidates as lists of length K.
+"""The label table: one versioned Arrow schema, one row per scene, K candidates as fixed-size lists.
 
 Per-scene rows keep a scene's labels in one row (resume and sharding never split a scene) and carry the scene
-columns once; every candidate column is a list of K entries in the same order, per-horizon columns a list of K
-lists of H values. NC and DDC (values 0, 0.5, 1) are float16, the binary metrics uint8, EP and the score float32.
-Field-by-field documentation: ``datasets.md`` (label shards).
+columns once. K (candidates) and H (horizons) are fixed per label directory, so every candidate column is a
+``fixed_size_list<K>`` and every per-horizon column a ``fixed_size_list<fixed_size_list<H>, K>`` in the same
+candidate order (padding: ``candidate_index`` -1, ``candidate_valid`` false, zeros). NC, DDC, EP and the score are
+float32 (NC and DDC take 0, 0.5, 1, exact in float32), the binary metrics uint8 (0 / 1). The horizons, K and the
+metric order are in the schema's key-value metadata. Version 1 (variable-length lists, NC / DDC in float16) is
+still read. Field-by-field documentation: ``datasets.md`` (label shards).
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pyarrow as pa
@@ -17,8 +21,12 @@ import pyarrow as pa
 from eval.pdm.human_filter import SUB_SCORES
 from eval.pdm.inputs import BoolArray, FloatArray, IntArray
 
-LABEL_SCHEMA_VERSION = 1
+LABEL_SCHEMA_VERSION = 2
+#: Label schema versions this toolkit reads.
+READABLE_LABEL_SCHEMA_VERSIONS: tuple[int, ...] = (1, 2)
 LABEL_SHARD_KIND = "labels"
+#: ``candidate_index`` of a padding slot.
+PAD_CANDIDATE = -1
 
 #: Short column names of the eight sub-scores, in ``eval.pdm.human_filter.SUB_SCORES`` order.
 METRIC_COLUMNS: tuple[str, ...] = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc")
@@ -27,49 +35,66 @@ ALLOWED_VALUES: dict[str, tuple[float, ...]] = {
     "nc": (0.0, 0.5, 1.0), "dac": (0.0, 1.0), "ddc": (0.0, 0.5, 1.0), "tlc": (0.0, 1.0),
     "ttc": (0.0, 1.0), "lk": (0.0, 1.0), "hc": (0.0, 1.0),
 }
-#: Storage type per metric column: exact for every value the metric takes.
+#: Storage type per metric column: exact for every value the metric takes, and summed / averaged exactly by every
+#: reader (no float16).
 METRIC_TYPES: dict[str, pa.DataType] = {
-    "nc": pa.float16(), "dac": pa.uint8(), "ddc": pa.float16(), "tlc": pa.uint8(),
+    "nc": pa.float32(), "dac": pa.uint8(), "ddc": pa.float32(), "tlc": pa.uint8(),
     "ep": pa.float32(), "ttc": pa.uint8(), "lk": pa.uint8(), "hc": pa.uint8(),
 }
+#: Version-1 storage types (NC and DDC in float16).
+METRIC_TYPES_V1: dict[str, pa.DataType] = {**METRIC_TYPES, "nc": pa.float16(), "ddc": pa.float16()}
 assert len(METRIC_COLUMNS) == len(SUB_SCORES)
 
 _STR = pa.string()
+_SCENE_FIELDS: tuple[pa.Field, ...] = (
+    pa.field("token", _STR, nullable=False),
+    pa.field("log_name", _STR, nullable=False),
+    pa.field("split", _STR, nullable=False),
+    pa.field("kind", _STR, nullable=False),
+    pa.field("reference_kind", _STR, nullable=False),
+    pa.field("num_passing", pa.int32(), nullable=False),
+    pa.field("num_candidates", pa.int32(), nullable=False),
+)
+_CANDIDATE_COLUMNS: tuple[tuple[str, pa.DataType], ...] = (
+    ("candidate_index", pa.int32()), ("candidate_valid", pa.bool_()),
+    ("end_dx_m", pa.float32()), ("end_dy_m", pa.float32()), ("end_dheading_rad", pa.float32()),
+)
 
 
-def _per_candidate(value_type: pa.DataType) -> pa.DataType:
-    return pa.list_(value_type)
+def _fields(per_candidate, per_candidate_horizon, per_horizon, metric_types) -> list[pa.Field]:
+    return [
+        *_SCENE_FIELDS,
+        *[pa.field(name, per_candidate(t), nullable=False) for name, t in _CANDIDATE_COLUMNS],
+        *[pa.field(name, per_candidate_horizon(metric_types[name]), nullable=False) for name in METRIC_COLUMNS],
+        pa.field("score", per_candidate_horizon(pa.float32()), nullable=False),
+        *[pa.field(f"human_{name}", per_horizon(metric_types[name]), nullable=False) for name in METRIC_COLUMNS],
+        pa.field("human_score", per_horizon(pa.float32()), nullable=False),
+    ]
 
 
-def _per_candidate_horizon(value_type: pa.DataType) -> pa.DataType:
-    return pa.list_(pa.list_(value_type))
+def label_schema(k: int, horizons_s: Sequence[float]) -> pa.Schema:
+    """Schema of a label directory with ``k`` candidates per scene at ``horizons_s`` [s] (version 2)."""
+    h = len(horizons_s)
+    if k < 1 or h < 1:
+        raise ValueError(f"label schema needs K >= 1 candidates and H >= 1 horizons, got K={k}, H={h}")
+    metadata = {
+        "schema_version": str(LABEL_SCHEMA_VERSION),
+        "table": "labels",
+        "k": str(k),
+        "horizons_s": json.dumps([float(x) for x in horizons_s]),
+        "metrics": json.dumps(list(METRIC_COLUMNS)),
+        "sub_scores": json.dumps(list(SUB_SCORES)),
+    }
+    fields = _fields(
+        lambda t: pa.list_(t, k), lambda t: pa.list_(pa.list_(t, h), k), lambda t: pa.list_(t, h), METRIC_TYPES
+    )
+    return pa.schema(fields, metadata=metadata)
 
 
-#: The label table schema (version in its metadata). Order of fields = order of columns in every shard.
-LABEL_SCHEMA: pa.Schema = pa.schema(
-    [
-        # scene
-        pa.field("token", _STR, nullable=False),
-        pa.field("log_name", _STR, nullable=False),
-        pa.field("split", _STR, nullable=False),
-        pa.field("kind", _STR, nullable=False),
-        pa.field("reference_kind", _STR, nullable=False),
-        # candidates
-        pa.field("num_passing", pa.int32(), nullable=False),
-        pa.field("num_candidates", pa.int32(), nullable=False),
-        pa.field("candidate_index", _per_candidate(pa.int32()), nullable=False),
-        pa.field("candidate_valid", _per_candidate(pa.bool_()), nullable=False),
-        pa.field("end_dx_m", _per_candidate(pa.float32()), nullable=False),
-        pa.field("end_dy_m", _per_candidate(pa.float32()), nullable=False),
-        pa.field("end_dheading_rad", _per_candidate(pa.float32()), nullable=False),
-        # per candidate x horizon
-        *[pa.field(name, _per_candidate_horizon(METRIC_TYPES[name]), nullable=False) for name in METRIC_COLUMNS],
-        pa.field("score", _per_candidate_horizon(pa.float32()), nullable=False),
-        # the human future's own labels, per horizon
-        *[pa.field(f"human_{name}", pa.list_(METRIC_TYPES[name]), nullable=False) for name in METRIC_COLUMNS],
-        pa.field("human_score", pa.list_(pa.float32()), nullable=False),
-    ],
-    metadata={"schema_version": str(LABEL_SCHEMA_VERSION), "table": "labels"},
+#: Version-1 schema (variable-length lists; written by toolkit 0.1.0 before label schema 2), read only.
+LABEL_SCHEMA_V1: pa.Schema = pa.schema(
+    _fields(lambda t: pa.list_(t), lambda t: pa.list_(pa.list_(t)), lambda t: pa.list_(t), METRIC_TYPES_V1),
+    metadata={"schema_version": "1", "table": "labels"},
 )
 
 
@@ -94,44 +119,66 @@ class SceneLabels:
     human_score: FloatArray
 
 
-def _lists(rows: Sequence[np.ndarray], value_type: pa.DataType) -> pa.Array:
-    """Per-scene ``[K_i]`` arrays -> list<value_type>."""
-    lengths = np.array([r.shape[0] for r in rows], dtype=np.int64)
-    offsets = pa.array(np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32), pa.int32())
-    flat = np.concatenate([np.ravel(r) for r in rows]) if rows else np.zeros(0)
-    return pa.ListArray.from_arrays(offsets, pa.array(flat.astype(value_type.to_pandas_dtype()), value_type))
+def pad_labels(labels: SceneLabels, k: int) -> SceneLabels:
+    """``labels`` with its candidate axis padded to ``k`` (index -1, invalid, zeros); ValueError naming the scene
+    when it holds more than ``k`` candidates."""
+    have = labels.candidate_index.shape[0]
+    if have > k:
+        raise ValueError(f"scene {labels.token}: candidate_index: {have} candidates, the label table holds K={k}")
+    if have == k:
+        return labels
+    extra = k - have
+
+    def pad(a: np.ndarray, value: float | int | bool = 0) -> np.ndarray:
+        return np.concatenate([a, np.full((extra,) + a.shape[1:], value, dtype=a.dtype)])
+
+    return replace(
+        labels, candidate_index=pad(labels.candidate_index, PAD_CANDIDATE), candidate_valid=pad(labels.candidate_valid, False),
+        end_delta=pad(labels.end_delta), sub_scores=pad(labels.sub_scores), score=pad(labels.score),
+    )
 
 
-def _list_lists(rows: Sequence[np.ndarray], value_type: pa.DataType) -> pa.Array:
-    """Per-scene ``[K_i, H]`` arrays -> list<list<value_type>>."""
-    inner_lengths = np.concatenate([np.full(r.shape[0], r.shape[1], dtype=np.int64) for r in rows] + [np.zeros(0, np.int64)])
-    inner_offsets = pa.array(np.concatenate([[0], np.cumsum(inner_lengths)]).astype(np.int32), pa.int32())
-    flat = np.concatenate([np.ravel(r) for r in rows]) if rows else np.zeros(0)
-    inner = pa.ListArray.from_arrays(inner_offsets, pa.array(flat.astype(value_type.to_pandas_dtype()), value_type))
-    outer_lengths = np.array([r.shape[0] for r in rows], dtype=np.int64)
-    outer_offsets = pa.array(np.concatenate([[0], np.cumsum(outer_lengths)]).astype(np.int32), pa.int32())
-    return pa.ListArray.from_arrays(outer_offsets, inner)
+def _fixed(values: np.ndarray, sizes: Sequence[int], value_type: pa.DataType) -> pa.Array:
+    """``values [N, *sizes]`` -> nested fixed_size_list<value_type> arrays, innermost size last."""
+    array: pa.Array = pa.array(np.ravel(values).astype(value_type.to_pandas_dtype()), value_type)
+    for size in reversed(sizes):
+        array = pa.FixedSizeListArray.from_arrays(array, size)
+    return array
 
 
-def labels_to_table(labels: Sequence[SceneLabels]) -> pa.Table:
-    """SceneLabels -> one Arrow table in LABEL_SCHEMA (cast, never inferred)."""
+def labels_to_table(labels: Sequence[SceneLabels], schema: pa.Schema) -> pa.Table:
+    """SceneLabels -> one Arrow table in the version-2 ``schema`` (``label_schema(K, horizons)``); every scene is
+    padded to K, and one with another number of horizons is refused naming the scene."""
+    k = int(schema.metadata[b"k"])
+    h = len(json.loads(schema.metadata[b"horizons_s"]))
+    rows = [pad_labels(x, k) for x in labels]
+    for x in rows:
+        if x.score.shape != (k, h) or x.human_score.shape != (h,):
+            raise ValueError(f"scene {x.token}: score: shape {x.score.shape}, the label table holds [K={k}, H={h}]")
     columns: dict[str, pa.Array] = {
-        name: pa.array([getattr(x, name) for x in labels], _STR)
+        name: pa.array([getattr(x, name) for x in rows], _STR)
         for name in ("token", "log_name", "split", "kind", "reference_kind")
     }
-    columns["num_passing"] = pa.array([x.num_passing for x in labels], pa.int32())
-    columns["num_candidates"] = pa.array([int(x.candidate_valid.sum()) for x in labels], pa.int32())
-    columns["candidate_index"] = _lists([x.candidate_index for x in labels], pa.int32())
-    columns["candidate_valid"] = _lists([x.candidate_valid for x in labels], pa.bool_())
+    n = len(rows)
+    columns["num_passing"] = pa.array([x.num_passing for x in rows], pa.int32())
+    columns["num_candidates"] = pa.array([int(x.candidate_valid.sum()) for x in rows], pa.int32())
+
+    def stack(name: str, shape: tuple[int, ...], dtype: type = np.float64) -> np.ndarray:
+        return np.stack([getattr(x, name) for x in rows]) if rows else np.zeros((0,) + shape, dtype)
+
+    columns["candidate_index"] = _fixed(stack("candidate_index", (k,), np.int32), [k], pa.int32())
+    columns["candidate_valid"] = _fixed(stack("candidate_valid", (k,), np.bool_), [k], pa.bool_())
+    deltas = stack("end_delta", (k, 3))
     for j, name in enumerate(("end_dx_m", "end_dy_m", "end_dheading_rad")):
-        columns[name] = _lists([x.end_delta[:, j] for x in labels], pa.float32())
+        columns[name] = _fixed(deltas[:, :, j], [k], pa.float32())
+    sub, human = stack("sub_scores", (k, h, len(METRIC_COLUMNS))), stack("human_sub_scores", (h, len(METRIC_COLUMNS)))
     for j, name in enumerate(METRIC_COLUMNS):
-        columns[name] = _list_lists([x.sub_scores[:, :, j] for x in labels], METRIC_TYPES[name])
-        columns[f"human_{name}"] = _lists([x.human_sub_scores[:, j] for x in labels], METRIC_TYPES[name])
-    columns["score"] = _list_lists([x.score for x in labels], pa.float32())
-    columns["human_score"] = _lists([x.human_score for x in labels], pa.float32())
-    arrays = [columns[f.name].cast(f.type) for f in LABEL_SCHEMA]
-    return pa.Table.from_arrays(arrays, schema=LABEL_SCHEMA)
+        columns[name] = _fixed(sub[:, :, :, j], [k, h], METRIC_TYPES[name])
+        columns[f"human_{name}"] = _fixed(human[:, :, j], [h], METRIC_TYPES[name])
+    columns["score"] = _fixed(stack("score", (k, h)), [k, h], pa.float32())
+    columns["human_score"] = _fixed(stack("human_score", (h,)), [h], pa.float32())
+    assert all(len(a) == n for a in columns.values())
+    return pa.Table.from_arrays([columns[f.name] for f in schema], schema=schema)
 
 
 def _flat(column: pa.ChunkedArray | pa.Array, depth: int, dtype: type) -> np.ndarray:
@@ -141,12 +188,21 @@ def _flat(column: pa.ChunkedArray | pa.Array, depth: int, dtype: type) -> np.nda
     return arr.to_numpy(zero_copy_only=False).astype(dtype, copy=False)
 
 
+def _lengths(column: pa.ChunkedArray) -> np.ndarray:
+    """Per-row list lengths of a list or fixed-size-list column ``[N]``."""
+    arr = column.combine_chunks()
+    if pa.types.is_fixed_size_list(arr.type):
+        return np.full(len(arr), arr.type.list_size, dtype=np.int64)
+    return np.asarray(arr.value_lengths().to_numpy(zero_copy_only=False), dtype=np.int64)
+
+
 def table_to_labels(table: pa.Table) -> list[SceneLabels]:
-    """Arrow table in LABEL_SCHEMA -> SceneLabels (float64 arrays; inverse of ``labels_to_table`` up to dtype)."""
+    """Arrow table in a label schema (version 2, or version 1) -> SceneLabels (float64 arrays; inverse of
+    ``labels_to_table`` up to dtype)."""
     n = table.num_rows
     col = table.column
-    k_of = np.asarray(col("candidate_index").combine_chunks().value_lengths().to_numpy(zero_copy_only=False))
-    h_of = np.asarray(col("human_score").combine_chunks().value_lengths().to_numpy(zero_copy_only=False))
+    k_of = _lengths(col("candidate_index"))
+    h_of = _lengths(col("human_score"))
     k_start = np.concatenate([[0], np.cumsum(k_of)])
     kh_start = np.concatenate([[0], np.cumsum(k_of * h_of)])
     h_start = np.concatenate([[0], np.cumsum(h_of)])
@@ -173,3 +229,17 @@ def table_to_labels(table: pa.Table) -> list[SceneLabels]:
             )
         )
     return out
+
+
+def expected_label_schema(schema_version: int, config: dict, source: str) -> pa.Schema:
+    """The schema a label directory's shards must have, from its manifest's version and config (``k``, horizons);
+    ValueError naming ``source`` for an unknown version or a config without them."""
+    if schema_version == 1:
+        return LABEL_SCHEMA_V1
+    if schema_version != LABEL_SCHEMA_VERSION:
+        raise ValueError(f"{source}: label schema version {schema_version}, this toolkit reads versions "
+                         f"{', '.join(map(str, READABLE_LABEL_SCHEMA_VERSIONS))}")
+    try:
+        return label_schema(int(config["k"]), [float(x) for x in config["labels"]["horizons_s"]])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{source}: label manifest config lacks K or the horizons ({type(exc).__name__}: {exc})") from None

@@ -21,7 +21,7 @@ from dreamerad_data.latents.schema import (
     latent_schema,
     latents_to_table,
 )
-from dreamerad_data.shards import MANIFEST_NAME, ShardError, ShardWriter, iter_tables, open_shards
+from dreamerad_data.shards import MANIFEST_NAME, Manifest, ShardError, ShardWriter, iter_tables, open_shards
 
 
 class LatentShardError(ShardError):
@@ -48,6 +48,20 @@ def _latent_shape(config: dict[str, Any], source: str) -> tuple[int, int]:
     if tokens < 1 or channels < 1:
         raise LatentShardError(f"{source}: latent shape must be positive, got L={tokens}, C={channels}")
     return tokens, channels
+
+
+def expected_latent_schema(manifest: Manifest, source: str) -> pa.Schema:
+    """The schema a latent directory's shards must have: ``latent_schema(L * C)`` of its manifest's config."""
+    want = int((LATENT_SCHEMA.metadata or {})[b"schema_version"])
+    if manifest.schema_version != want:
+        raise LatentShardError(f"{source}: schema version {manifest.schema_version}, this toolkit reads version {want}")
+    tokens, channels = _latent_shape(manifest.config, source)
+    return latent_schema(tokens * channels)
+
+
+def open_latent_shards(directory: str | Path, check_hash: bool = True) -> Manifest:
+    """Verify a latent shard directory (kind, version, shard hashes, rows and schema) and return its manifest."""
+    return open_shards(directory, kind=LATENT_SHARD_KIND, schema=expected_latent_schema, check_hash=check_hash)
 
 
 def latent_writer(
@@ -81,7 +95,7 @@ def iter_latent_clips(
     the manifest indices ``shard_order``). Memory holds one shard and the clips still missing frames: one or two
     when a writer writes each clip's frames together, as ``dreamerad latents`` does. LatentShardError on a latent
     whose size is not L * C, on a missing or repeated frame, or on a frame outside FRAMES."""
-    manifest = open_shards(directory, kind=LATENT_SHARD_KIND, schema=LATENT_SCHEMA, check_hash=check_hash)
+    manifest = open_latent_shards(directory, check_hash=check_hash)
     tokens, channels = _latent_shape(manifest.config, str(Path(directory) / MANIFEST_NAME))
     size = tokens * channels
     if shard_order is not None:

@@ -3,7 +3,8 @@
 The submission is read leniently (``raw.read_raw``: poses as stored, any shape, NaN kept; pickles still go through
 the allow-list unpickler, so nothing in them runs) and compared with the scene set: missing and extra tokens, wrong
 shapes, non-finite values, implausible jumps between consecutive poses, and a sampling other than NavSim's
-8 poses at 0.5 s.
+8 poses at 0.5 s. Extra tokens (trajectories for no scene of the set) are ignored, as NavSim ignores them, unless
+the check is strict.
 """
 
 from __future__ import annotations
@@ -16,12 +17,15 @@ import numpy as np
 from eval.leaderboard.raw import RawPrediction, RawSubmission, read_raw
 from eval.pdm.inputs import NUM_TRAJECTORY_POSES, TRAJECTORY_INTERVAL_S
 
-__all__ = ["CheckConfig", "CheckReport", "Problem", "RawPrediction", "RawSubmission", "check_submission", "read_raw",
-           "scorable_poses", "trajectory_problems"]
+__all__ = ["EXTRA_TOKEN", "CheckConfig", "CheckReport", "Problem", "RawPrediction", "RawSubmission", "check_submission",
+           "read_raw", "scorable_poses", "trajectory_problems"]
 
 #: Problem kinds, in the order a report lists them.
-PROBLEM_KINDS: tuple[str, ...] = ("missing", "extra", "duplicate", "shape", "non_finite", "sampling", "jump")
-#: Kinds that make a token unscorable (it is failed under ``allow_missing``); ``extra`` tokens are ignored.
+PROBLEM_KINDS: tuple[str, ...] = ("missing", "extra_token", "duplicate", "shape", "non_finite", "sampling", "jump")
+#: A trajectory for a token the scene set does not have: NavSim scores only the scene set's tokens and ignores
+#: the rest (``run_pdm_score_one_stage`` looks each scene token up in the submission); refused when strict.
+EXTRA_TOKEN = "extra_token"
+#: Kinds that make a token unscorable (it is failed under ``allow_missing``); extra tokens are ignored.
 UNSCORABLE_KINDS: frozenset[str] = frozenset({"missing", "duplicate", "shape", "non_finite", "sampling", "jump"})
 
 
@@ -52,7 +56,7 @@ class Problem:
 
     def line(self) -> str:
         """``kind  token (stage s): detail``, the form the CLI prints."""
-        return f"{self.kind:<10} {self.token or '-'} (stage {self.stage}): {self.detail}"
+        return f"{self.kind:<11} {self.token or '-'} (stage {self.stage}): {self.detail}"
 
 
 @dataclass(frozen=True)
@@ -74,6 +78,16 @@ class CheckReport:
     def count(self, kind: str) -> int:
         """Number of problems of ``kind``."""
         return sum(p.kind == kind for p in self.problems)
+
+    @property
+    def extra_tokens(self) -> tuple[Problem, ...]:
+        """Trajectories for tokens the scene set does not have (ignored unless strict), in report order."""
+        return tuple(p for p in self.problems if p.kind == EXTRA_TOKEN)
+
+    def refusing(self, strict: bool = False) -> tuple[Problem, ...]:
+        """Problems that refuse the submission (without ``allow_missing``): all but extra tokens, those too if
+        ``strict``."""
+        return tuple(p for p in self.problems if strict or p.kind != EXTRA_TOKEN)
 
 
 def trajectory_problems(token: str, stage: int, raw: RawPrediction, config: CheckConfig = DEFAULT_CHECK) -> list[Problem]:
@@ -126,7 +140,7 @@ def check_submission(
                 continue
             seen.add(token)
             if token not in wanted:
-                problems.append(Problem("extra", token, stage, "not in the scene set (ignored)"))
+                problems.append(Problem(EXTRA_TOKEN, token, stage, "not in the scene set (ignored unless --strict)"))
                 continue
             problems.extend(trajectory_problems(token, stage, prediction, config))
         for token in sorted(wanted - seen):

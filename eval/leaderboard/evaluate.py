@@ -45,12 +45,19 @@ _INDEX_COLUMNS = [
 
 
 class SubmissionRefused(ValueError):
-    """The submission has problems and ``allow_missing`` is off; ``report`` lists them."""
+    """The submission has problems and ``allow_missing`` is off, or (``strict``) holds tokens the scene set does not
+    have; ``report`` lists them and the message names the first extra token and their count when strict."""
 
-    def __init__(self, report: CheckReport) -> None:
-        lines = [p.line() for p in report.problems]
+    def __init__(self, report: CheckReport, strict: bool = False) -> None:
+        lines = [p.line() for p in report.refusing(strict)]
         shown = "\n  ".join(lines[:50]) + (f"\n  ... and {len(lines) - 50} more" if len(lines) > 50 else "")
-        super().__init__(f"submission refused, {len(lines)} problem(s) (use --allow-missing to score anyway):\n  {shown}")
+        extra = report.extra_tokens
+        if strict and extra:
+            head = (f"submission refused (--strict): {len(extra)} token(s) not in the scene set, the first "
+                    f"{extra[0].token} (stage {extra[0].stage}); without --strict they are ignored")
+        else:
+            head = f"submission refused, {len(lines)} problem(s) (use --allow-missing to score anyway)"
+        super().__init__(f"{head}:\n  {shown}")
         self.report = report
 
 
@@ -84,11 +91,13 @@ class SceneIndex:
 @dataclass(frozen=True)
 class EvaluateOptions:
     """How to evaluate: the human filter (NavSim's scorer default: on), two-stage, failing missing tokens instead
-    of refusing, worker processes, the check limits and a progress bar."""
+    of refusing, refusing tokens the scene set does not have instead of ignoring them (``strict``; NavSim ignores
+    them), worker processes, the check limits and a progress bar."""
 
     human_filter: bool = True
     two_stage: bool = False
     allow_missing: bool = False
+    strict: bool = False
     workers: int = 1
     check: CheckConfig = DEFAULT_CHECK
     progress: bool = True
@@ -236,12 +245,15 @@ def _run(tasks: Iterator[ScoreTask], total: int, workers: int, progress: bool) -
 
 def evaluate(scenes: str | Path, submission: str | Path, options: EvaluateOptions = DEFAULT_OPTIONS) -> Evaluation:
     """Check ``submission`` against the scene shards under ``scenes`` and score it (SubmissionRefused on problems
-    unless ``allow_missing``; SubmissionError when the file cannot be read at all)."""
+    unless ``allow_missing``, and on extra tokens when ``strict``; SubmissionError when the file cannot be read at
+    all). Extra tokens are otherwise ignored and listed in the report."""
     directory = Path(scenes)
     index = read_scene_index(directory)
     raw: RawSubmission = read_raw(submission)
     report = check_submission(raw, expected_tokens(index, options.two_stage), options.check)
-    if not report.ok and not options.allow_missing:
+    if options.strict and report.extra_tokens:
+        raise SubmissionRefused(report, strict=True)
+    if report.refusing() and not options.allow_missing:
         raise SubmissionRefused(report)
     poses = {stage: scorable_poses(raw, report, stage) for stage in (1, 2)}
     wanted = expected_tokens(index, options.two_stage)

@@ -108,7 +108,7 @@ def summarise(evaluation: Evaluation, metric: str = "epdms") -> Summary:
     counts = {
         "tokens": len(scores), "scored": len(scores) - len(failed), "failed": len(failed),
         "missing": missing, "refused_trajectories": len(report.unscorable(1)) - missing,
-        "extra_ignored": report.count("extra"), "with_extended_comfort": len(evaluation.ec_tokens & {s.token for s in scores}),
+        "extra_ignored": len(report.extra_tokens), "with_extended_comfort": len(evaluation.ec_tokens & {s.token for s in scores}),
         "stage_two_tokens": len(evaluation.stage(2)),
     }
     options = evaluation.options

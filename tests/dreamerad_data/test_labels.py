@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import signal
 import subprocess
@@ -12,6 +13,7 @@ from pathlib import Path
 
 import duckdb
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from conftest import REPO_ROOT
@@ -23,7 +25,7 @@ from dreamerad_data.labels.filter import FilterConfig, filter_vocabulary
 from dreamerad_data.labels.job import run_labels
 from dreamerad_data.labels.pipeline import LabelConfig, LabelError, label_scene
 from dreamerad_data.labels.reader import LabelReader, open_label_shards
-from dreamerad_data.labels.schema import LABEL_SCHEMA, METRIC_COLUMNS
+from dreamerad_data.labels.schema import METRIC_COLUMNS, label_schema
 from dreamerad_data.scene_shards import read_scenes, scene_writer
 from dreamerad_data.shards import ShardError, read_manifest
 from dreamerad_data.vocab import KMeansConfig, build_vocabulary, save_vocabulary, training_futures
@@ -58,8 +60,11 @@ def test_one_row_per_scene_in_the_declared_schema(world):
     manifest = open_label_shards(reference.out)
     assert manifest.total_rows == N_SCENES and reference.scenes_total == N_SCENES and len(manifest.shards) == 3
     table = pq.read_table(Path(reference.out) / manifest.shards[0].file)
-    assert table.schema.equals(LABEL_SCHEMA, check_metadata=False)
-    assert table.schema.metadata[b"schema_version"] == b"1"
+    assert table.schema.equals(label_schema(K, ALL_HORIZONS_S), check_metadata=False)
+    assert table.schema.metadata[b"schema_version"] == b"2"
+    assert table.schema.field("nc").type == pa.list_(pa.list_(pa.float32(), len(ALL_HORIZONS_S)), K)
+    assert json.loads(table.schema.metadata[b"horizons_s"]) == list(ALL_HORIZONS_S)
+    assert json.loads(table.schema.metadata[b"metrics"]) == list(METRIC_COLUMNS)
     assert pq.ParquetFile(Path(reference.out) / manifest.shards[0].file).metadata.num_row_groups == 2
     row = table.slice(0, 1).to_pylist()[0]
     assert len(row["candidate_index"]) == K and all(len(h) == len(ALL_HORIZONS_S) for h in row["nc"])
@@ -272,3 +277,30 @@ def test_fsspec_output_resumes_from_its_remote_manifest(world):
         reference.out
     )
     fs.rm("/labels-resume", recursive=True)
+
+
+def test_remote_shard_uploaded_but_not_yet_listed_is_the_writers_own(world):
+    """A crash after a shard's upload, before the manifest listing it: it is listed as pending with its hash, so
+    --resume and --overwrite still own the URL; an unlisted object is refused."""
+    import fsspec
+
+    root, vocabulary, _, reference = world
+    url, fs, base = "memory://labels-pending/out", fsspec.filesystem("memory"), "/labels-pending/out"
+    run_labels(root / "scenes", vocabulary, url, config=CONFIG, workers=0, shard_size=4, row_group_scenes=2)
+    raw = fs.cat_file(f"{base}/_manifest.parquet")
+    for flag in ("resume", "overwrite"):
+        manifest = json_of_manifest_bytes(raw)
+        last = manifest["shards"].pop()
+        manifest.update(pending=[last], total_rows=manifest["total_rows"] - last["rows"], complete=False)
+        fs.pipe_file(f"{base}/_manifest.parquet", manifest_bytes_with_json(raw, manifest))
+        run_labels(root / "scenes", vocabulary, url, config=CONFIG, workers=0, shard_size=4, row_group_scenes=2,
+                   **{flag: True})
+        final = json_of_manifest_bytes(fs.cat_file(f"{base}/_manifest.parquet"))
+        assert final["complete"] and not final["pending"], flag
+        assert [(s["file"], s["rows"], s["sha256"]) for s in final["shards"]] == _shard_hashes(reference.out)
+    fs.pipe_file(f"{base}/notes.txt", b"x")
+    with pytest.raises(ShardError, match="notes.txt: not listed"):
+        run_labels(root / "scenes", vocabulary, url, config=CONFIG, workers=0, shard_size=4, row_group_scenes=2,
+                   overwrite=True)
+    assert fs.exists(f"{base}/notes.txt") and fs.exists(f"{base}/_manifest.parquet")
+    fs.rm("/labels-pending", recursive=True)

@@ -76,7 +76,9 @@ def test_labels_reproduce_every_golden_horizon_value(golden_labels):
     mismatches, compared, ep_loose, ep_total = [], 0, 0, 0
     for record in records:
         sample = labels[str(record["scene_id"])]
-        assert sample["valid"].all() and sample["valid"].shape[0] == len(record["proposals"])
+        n = len(record["proposals"])  # sets of unequal size are padded to the largest: slots n.. are padding
+        assert sample["valid"][:n].all() and not sample["valid"][n:].any()
+        assert (sample["candidate_index"][n:] == -1).all()
         for i, proposal in enumerate(record["proposals"]):
             for j, h in enumerate(ALL_HORIZONS_S):
                 golden = proposal["results"]["horizons"][f"{h:.1f}"]

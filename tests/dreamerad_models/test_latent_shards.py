@@ -74,7 +74,7 @@ def test_manifest_shape_that_disagrees_with_the_column_is_named(tmp_path):
     manifest = manifest_json(path)
     manifest["config"]["latent_channels"] = C + 1
     write_manifest_json(path, manifest)
-    with pytest.raises(LatentShardError, match=r"expected fixed_size_list<halffloat, 16> \(L=4 x C=4"):
+    with pytest.raises(ShardError, match=r"part-00000.parquet: column 'latent' is .*\[12\], expected .*\[16\]"):
         list(read_latent_clips(path))
 
 

@@ -98,7 +98,7 @@ def test_check_lists_every_problem_with_its_token(synthetic, tmp_path):
     report = check_submission(read_raw(path), expected_tokens(read_scene_index(directory), False))
     found = {(p.kind, p.token) for p in report.problems}
     assert {("missing", tokens[0]), ("non_finite", tokens[1]), ("shape", tokens[2]), ("jump", tokens[3]),
-            ("extra", "not_a_scene")} <= found
+            ("extra_token", "not_a_scene")} <= found
     assert report.unscorable(1) == {tokens[0], tokens[1], tokens[2], tokens[3]}
     with pytest.raises(SubmissionRefused, match=tokens[1]):
         evaluate(directory, path, EvaluateOptions(progress=False))
