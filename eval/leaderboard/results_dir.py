@@ -11,7 +11,8 @@ The same ownership rule as shard directories (``dreamerad_data.shards``): a dire
 only with ``overwrite``, and then only what can be proven to be evaluate's own is replaced or deleted — the files
 its results manifest lists and evaluate's temporary files (``<name>.tmp``). Anything else (a foreign file, a
 sub-directory, a shard directory's manifest, a manifest of another kind, or no results manifest at all) is refused
-before anything is touched. Each file is written under its temporary name, fsynced and renamed; the manifest last.
+before anything is touched. Each file is written under its temporary name and fsynced, listed in the manifest,
+then renamed: wherever a run stops, every file present is listed or a listed file's temporary.
 """
 
 from __future__ import annotations
@@ -179,12 +180,20 @@ def _fsync_directory(directory: Path) -> None:
         os.close(fd)
 
 
+def _write_manifest(directory: Path, manifest: ResultsManifest) -> None:
+    tmp = directory / (RESULTS_MANIFEST + TMP_SUFFIX)
+    tmp.write_text(json.dumps(manifest.to_json(), indent=2) + "\n", encoding="utf-8")
+    _fsync_replace(tmp, directory / RESULTS_MANIFEST)
+
+
 def write_results(
     directory: str | Path, writers: Writers, options: Mapping[str, Any], inputs: Mapping[str, Any],
     previous: OwnedResults | None,
 ) -> dict[str, Path]:
-    """Write each file of ``writers`` under its temporary name, fsync, rename; then the manifest; then delete what
-    ``previous`` (``claim_results``) held and this run did not write. role -> path."""
+    """Write each file of ``writers`` under its temporary name and fsync it; list them in the manifest (with what
+    ``previous`` (``claim_results``) held that this run does not write); rename them; delete those left-overs and
+    write the final manifest. Whenever the process stops, every file in the directory is listed or is a listed
+    file's temporary. role -> path."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     temps: list[Path] = []
@@ -192,20 +201,25 @@ def write_results(
         for name, write in writers.values():
             temps.append(directory / (name + TMP_SUFFIX))
             write(temps[-1])
+            with open(temps[-1], "rb+") as handle:
+                os.fsync(handle.fileno())
         files = tuple(ResultFile(name, role, sha256_file(tmp), tmp.stat().st_size)
                       for (role, (name, _)), tmp in zip(writers.items(), temps))
+        written = {f.name for f in files}
+        old = read_results_manifest(directory).files if previous is not None else ()
+        leftovers = tuple(f for f in old if f.name not in written)
+        options_json, inputs_json = json.loads(json.dumps(dict(options))), json.loads(json.dumps(dict(inputs)))
+        _write_manifest(directory, ResultsManifest(files + leftovers, options_json, inputs_json))
         for tmp, entry in zip(temps, files):
-            _fsync_replace(tmp, directory / entry.name)
-        manifest = ResultsManifest(files, json.loads(json.dumps(dict(options))), json.loads(json.dumps(dict(inputs))))
-        temps.append(directory / (RESULTS_MANIFEST + TMP_SUFFIX))
-        temps[-1].write_text(json.dumps(manifest.to_json(), indent=2) + "\n", encoding="utf-8")
-        _fsync_replace(temps[-1], directory / RESULTS_MANIFEST)
+            os.replace(tmp, directory / entry.name)
+        for path in previous.temporary if previous else ():
+            path.unlink(missing_ok=True)
+        for entry in leftovers:
+            (directory / entry.name).unlink(missing_ok=True)
+        if leftovers:
+            _write_manifest(directory, ResultsManifest(files, options_json, inputs_json))
     finally:
         for tmp in temps:
             tmp.unlink(missing_ok=True)
-    written = {f.name for f in files}
-    for path in (previous.listed + previous.temporary) if previous else ():
-        if path.name not in written:
-            path.unlink(missing_ok=True)
     _fsync_directory(directory)
     return {f.role: directory / f.name for f in files}

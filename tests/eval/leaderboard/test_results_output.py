@@ -199,3 +199,16 @@ def test_check_accepts_extra_tokens_unless_strict(synthetic, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main([*args, "--strict"])
     assert exit_info.value.code == 1
+
+
+def test_a_run_stopped_between_its_manifest_and_its_renames_is_still_evaluates_own(synthetic, tmp_path):
+    """As if killed after the manifest listed the new files but before all were renamed into place: some files are
+    still ``<name>.tmp``. The directory is evaluate's own, and --overwrite restores it."""
+    scenes, submission, _ = synthetic
+    out = tmp_path / "eval"
+    _evaluate(scenes, submission, out)
+    complete = _snapshot(out)
+    for name in ("scores.csv", "summary.md"):
+        (out / name).rename(out / f"{name}.tmp")
+    _evaluate(scenes, submission, out, "--overwrite")
+    assert _snapshot(out) == complete and not any(p.name.endswith(".tmp") for p in out.iterdir())
