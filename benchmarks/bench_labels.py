@@ -1,9 +1,15 @@
 """Label throughput end to end (filter + simulate + 8-horizon scoring + Parquet writing), one core, per stage.
 
 Usage: python benchmarks/bench_labels.py [--scenes 40] [--k 256] [--seed 0] [--baseline-tree DIR --rounds 3]
+       python benchmarks/bench_labels.py --driver 500 2000 [--workers 2] [--shard-size 256]
 The vocabulary is an analytic 8192-entry arc lattice (32 speeds x 256 curvatures), so that >= K candidates
 survive the filter without the 100k scenes a k-means 8192 vocabulary needs. Prints ms per scene per stage (wall),
 process CPU time per scene, scenes/s on one core and the ratio to the 5 scenes/s/core target.
+
+``--driver SMALL LARGE`` measures the scale-out costs: the driver process's own CPU per scene as the slope between
+two runs of ``--workers`` workers on the first SMALL and LARGE scenes of ``scenes synth --seed 11`` (a V = 256
+k-means vocabulary of the LARGE scenes, the default filter), the workers' CPU per scene (from the pool's finished
+processes), and the navtrain projections on 32 and 256 cores.
 
 ``--baseline-tree DIR`` (a checkout of another version, e.g. ``git worktree add DIR <commit>``) times that version
 and this one in the same run, each only through its command line, so that a change to the data layer (shards,
@@ -205,6 +211,56 @@ def _single_tree(args: argparse.Namespace) -> None:
           f"{rate / TARGET_SCENES_PER_S:.2f} x the {TARGET_SCENES_PER_S:g} scenes/s/core target")
 
 
+#: Scenes of navtrain, for the projections of ``--driver``.
+NAVTRAIN_SCENES = 103_288
+#: The driver's own CPU per scene the scale-out issue allows [ms].
+MAX_DRIVER_MS_PER_SCENE = 0.5
+
+
+def _driver(args: argparse.Namespace) -> None:
+    """Driver CPU per scene as the slope between a small and a large run (the same first scenes), worker CPU per
+    scene, scenes/s/core, and navtrain projections on 32 cores and a 256-core Ray cluster."""
+    from dreamerad_data.commands.scenes import synth
+    from dreamerad_data.labels.job import run_labels
+    from dreamerad_data.labels.pipeline import LabelConfig
+    from dreamerad_data.vocab import KMeansConfig, build_vocabulary, training_futures
+
+    small, large = args.driver
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        runs = {}
+        for n in (small, large):
+            synth(n, 11, "train", root / f"scenes-{n}", progress=False)
+        size = min(256, large // 4)  # k-means needs 4 trajectories per entry; 256 from 1024 scenes on
+        vocabulary = build_vocabulary(training_futures(root / f"scenes-{large}"), KMeansConfig(k=size, seed=0))
+        for n in (small, large):
+            children0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu0, wall0 = time.process_time(), time.perf_counter()
+            result = run_labels(root / f"scenes-{n}", vocabulary, root / f"labels-{n}", config=LabelConfig(),
+                                workers=args.workers, shard_size=args.shard_size)
+            children1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            worker_cpu = (children1.ru_utime + children1.ru_stime) - (children0.ru_utime + children0.ru_stime)
+            runs[n] = (time.process_time() - cpu0, worker_cpu, time.perf_counter() - wall0, result.scenes_written)
+    (d_small, w_small, _, _), (d_large, w_large, wall_large, done) = runs[small], runs[large]
+    assert done == large
+    slope_ms = 1000 * (d_large - d_small) / (large - small)
+    worker_ms = 1000 * (w_large - w_small) / (large - small)
+    per_core = 1000 / worker_ms
+    print(f"labels --workers {args.workers} --shard-size {args.shard_size}, V = {size} k-means, default filter "
+          f"(K = 256), scenes synth --seed 11: {small} and {large} scenes")
+    for n, (driver_s, worker_s, wall_s, _) in runs.items():
+        print(f"  {n:>5} scenes: driver CPU {driver_s:7.2f} s, worker CPU {worker_s:8.2f} s, wall {wall_s:7.1f} s")
+    verdict = "met" if slope_ms <= MAX_DRIVER_MS_PER_SCENE else "NOT met"
+    print(f"driver CPU slope {slope_ms:.3f} ms/scene (bar <= {MAX_DRIVER_MS_PER_SCENE} ms/scene: {verdict})")
+    print(f"worker CPU {worker_ms:.1f} ms/scene = {per_core:.1f} scenes/s/core; wall {large / wall_large:.1f} scenes/s "
+          f"on {args.workers} workers")
+    for cores in (32, 256):
+        # the driver is one core; it saturates at 1 / slope scenes/s
+        rate = min(cores * per_core, 1000 / max(slope_ms, 1e-9))
+        print(f"navtrain ({NAVTRAIN_SCENES} scenes) on {cores} cores: {NAVTRAIN_SCENES / rate / 60:.1f} min "
+              f"({rate:.0f} scenes/s; the driver alone would allow {1000 / max(slope_ms, 1e-9):.0f} scenes/s)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--scenes", type=int, default=40)
@@ -213,7 +269,14 @@ def main() -> None:
     parser.add_argument("--baseline-tree", type=Path, default=None,
                         help="Checkout of another version: time its `dreamerad labels` and this tree's, alternating.")
     parser.add_argument("--rounds", type=int, default=3, help="Rounds with --baseline-tree.")
+    parser.add_argument("--driver", type=int, nargs=2, metavar=("SMALL", "LARGE"), default=None,
+                        help="Driver CPU slope between a SMALL- and a LARGE-scene run (e.g. 500 2000).")
+    parser.add_argument("--workers", type=int, default=2, help="Workers with --driver.")
+    parser.add_argument("--shard-size", type=int, default=256, help="Scenes per label shard with --driver.")
     args = parser.parse_args()
+    if args.driver is not None:
+        _driver(args)
+        return
     if args.baseline_tree is not None:
         if not (args.baseline_tree / "dreamerad" / "__main__.py").is_file():
             parser.error(f"--baseline-tree {args.baseline_tree}: no dreamerad/__main__.py there")

@@ -42,10 +42,17 @@ LEGACY_MANIFEST_NAME = "manifest.json"
 MANIFEST_FORMAT_VERSION = 2
 #: Key of the manifest JSON in the key-value metadata of ``_manifest.parquet``.
 MANIFEST_METADATA_KEY = b"dreamerad_manifest"
-_COMPRESSION = "zstd"
-_TMP_SUFFIX = ".tmp"
+#: Compression of every shard and manifest file.
+SHARD_COMPRESSION = "zstd"
+#: Suffix of a file being written (``part-00000.parquet.tmp``): its writer's own until renamed.
+TMP_SUFFIX = ".tmp"
 #: Shard file names a writer gives (``part-00000.parquet`` ...).
 SHARD_NAME = re.compile(r"part-\d{5}\.parquet")
+
+
+def shard_name(index: int) -> str:
+    """File name of shard ``index``: ``part-00000.parquet``."""
+    return f"part-{index:05d}.parquet"
 #: Rows per Parquet row group: the writer holds at most this many rows in memory.
 DEFAULT_ROW_GROUP_SIZE = 64
 
@@ -147,7 +154,7 @@ def manifest_bytes(manifest: Manifest, schema: pa.Schema) -> bytes:
     metadata = dict(schema.metadata or {})
     metadata[MANIFEST_METADATA_KEY] = json.dumps(manifest.to_json()).encode("utf-8")
     sink = pa.BufferOutputStream()
-    pq.write_table(schema.with_metadata(metadata).empty_table(), sink, compression=_COMPRESSION)
+    pq.write_table(schema.with_metadata(metadata).empty_table(), sink, compression=SHARD_COMPRESSION)
     return sink.getvalue().to_pybytes()
 
 
@@ -155,7 +162,7 @@ def write_manifest(directory: Path, manifest: Manifest, schema: pa.Schema) -> No
     """Replace ``directory/_manifest.parquet`` atomically (temporary name, fsync, rename); a format-1
     ``manifest.json`` the directory still holds is removed once the new manifest is in place."""
     path = directory / MANIFEST_NAME
-    tmp = path.with_name(path.name + _TMP_SUFFIX)
+    tmp = path.with_name(path.name + TMP_SUFFIX)
     tmp.write_bytes(manifest_bytes(manifest, schema))
     _fsync_replace(tmp, path)
     (directory / LEGACY_MANIFEST_NAME).unlink(missing_ok=True)
@@ -223,11 +230,11 @@ def check_outside_inputs(out: str | Path, inputs: Sequence[str | Path]) -> None:
             raise ShardError(f"{out}: the output {relation} the input {given}; choose another --out")
 
 
-def _temporary(name: str) -> bool:
+def is_temporary(name: str) -> bool:
     """A writer's own temporary file: a shard or manifest being written."""
-    return name.endswith(_TMP_SUFFIX) and (
-        SHARD_NAME.fullmatch(name[: -len(_TMP_SUFFIX)]) is not None
-        or name[: -len(_TMP_SUFFIX)] in (MANIFEST_NAME, LEGACY_MANIFEST_NAME)
+    return name.endswith(TMP_SUFFIX) and (
+        SHARD_NAME.fullmatch(name[: -len(TMP_SUFFIX)]) is not None
+        or name[: -len(TMP_SUFFIX)] in (MANIFEST_NAME, LEGACY_MANIFEST_NAME)
     )
 
 
@@ -273,7 +280,7 @@ def owned_files(directory: Path, kind: str) -> OwnedFiles | None:
             shards.append(path)
         elif path.is_file() and name in pending and sha256_file(path) == pending[name].sha256:
             pendings.append(path)
-        elif path.is_file() and _temporary(name):
+        elif path.is_file() and is_temporary(name):
             temporary.append(path)
         else:
             what = "a sub-directory" if path.is_dir() else "a file"
@@ -284,7 +291,7 @@ def owned_files(directory: Path, kind: str) -> OwnedFiles | None:
     return OwnedFiles(manifest, manifests, tuple(shards), tuple(pendings), tuple(temporary))
 
 
-def _config_difference(old: Any, new: Any, prefix: str = "") -> str | None:
+def config_difference(old: Any, new: Any, prefix: str = "") -> str | None:
     """The first key whose value differs between two JSON values, with both values."""
     if isinstance(old, dict) and isinstance(new, dict):
         for key in list(old) + [k for k in new if k not in old]:
@@ -293,7 +300,7 @@ def _config_difference(old: Any, new: Any, prefix: str = "") -> str | None:
                 return f"{name}: absent there, {json.dumps(new[key])} now"
             if key not in new:
                 return f"{name}: {json.dumps(old[key])} there, absent now"
-            found = _config_difference(old[key], new[key], name)
+            found = config_difference(old[key], new[key], name)
             if found:
                 return found
         return None
@@ -393,7 +400,7 @@ class ShardWriter(Generic[Row]):
         source = manifest_source(self.directory)
         if existing.schema_version != self.manifest.schema_version:
             raise ShardError(f"{source}: schema version {existing.schema_version} != {self.manifest.schema_version}")
-        difference = _config_difference(existing.config, self.manifest.config)
+        difference = config_difference(existing.config, self.manifest.config)
         if difference is not None:
             raise ShardError(
                 f"{source}: --resume with a different configuration than the one that made it ({difference})"
@@ -430,8 +437,8 @@ class ShardWriter(Generic[Row]):
             return
         table = self.to_table(self._buffer).cast(self.schema)
         if self._parquet is None:
-            self._tmp_path = self.directory / f"part-{len(self.manifest.shards):05d}.parquet{_TMP_SUFFIX}"
-            self._parquet = pq.ParquetWriter(self._tmp_path, self.schema, compression=_COMPRESSION)
+            self._tmp_path = self.directory / (shard_name(len(self.manifest.shards)) + TMP_SUFFIX)
+            self._parquet = pq.ParquetWriter(self._tmp_path, self.schema, compression=SHARD_COMPRESSION)
         self._parquet.write_table(table)
         self._shard_rows += table.num_rows
         self._buffer = []
@@ -439,7 +446,7 @@ class ShardWriter(Generic[Row]):
         pa.default_memory_pool().release_unused()  # keep RSS flat while streaming many row groups
 
     def _finish_shard(self) -> None:
-        """Close the open shard, fsync and hash it, list it as pending, rename it, then list it as a shard."""
+        """Close the open shard, fsync and hash it, and commit it (``commit_file``)."""
         self._write_row_group()
         if self._parquet is None or self._tmp_path is None:
             return
@@ -448,9 +455,20 @@ class ShardWriter(Generic[Row]):
         tmp, self._tmp_path = self._tmp_path, None
         with open(tmp, "rb+") as handle:
             os.fsync(handle.fileno())
-        final = tmp.with_name(tmp.name[: -len(_TMP_SUFFIX)])
-        entry = ShardEntry(file=final.name, rows=self._shard_rows, sha256=sha256_file(tmp))
-        self._shard_rows = 0
+        rows, self._shard_rows = self._shard_rows, 0
+        self.commit_file(rows, sha256_file(tmp))
+
+    @property
+    def next_shard(self) -> str:
+        """File name the next committed shard gets (its temporary name adds ``.tmp``)."""
+        return shard_name(len(self.manifest.shards))
+
+    def commit_file(self, rows: int, sha256: str) -> None:
+        """Commit ``next_shard + '.tmp'``, written and fsynced by anyone (this writer, or a worker writing its own
+        shard): list it as pending with its rows and hash, rename it, then list it as a shard."""
+        final = self.directory / self.next_shard
+        tmp = final.with_name(final.name + TMP_SUFFIX)
+        entry = ShardEntry(file=final.name, rows=rows, sha256=sha256)
         self.manifest = replace(self.manifest, pending=(entry,))
         write_manifest(self.directory, self.manifest, self.schema)
         os.replace(tmp, final)
