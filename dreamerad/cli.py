@@ -9,14 +9,18 @@ from dataclasses import dataclass
 
 import click
 
+from dreamerad_data.extras import OPTIONAL_PACKAGES, MissingPackageError, missing_package_message, require
+
 
 @dataclass(frozen=True)
 class GroupRef:
-    """Where a subcommand lives: ``module:attribute`` of a click command, and its one-line help."""
+    """Where a subcommand lives: ``module:attribute`` of a click command, its one-line help, and the optional
+    packages it cannot run without (checked before its module is imported)."""
 
     module: str
     attribute: str
     help: str
+    needs: tuple[str, ...] = ()
 
 
 #: Subcommand name -> implementing module. Only the chosen one is imported.
@@ -28,13 +32,16 @@ GROUPS: dict[str, GroupRef] = {
     "agents": GroupRef("dreamerad_data.commands.agents", "agents", "Run baseline agents into submissions."),
     "evaluate": GroupRef("eval.leaderboard.commands", "evaluate", "EPDMS leaderboard evaluation of a submission."),
     "latents": GroupRef(
-        "dreamerad_models.commands", "latents", "Encode scene frames into latent shards with a trained autoencoder (torch)."
+        "dreamerad_models.commands", "latents", "Encode scene frames into latent shards with a trained autoencoder (torch).",
+        needs=("torch",),
     ),
     "imagine": GroupRef(
-        "dreamerad_models.imagine", "imagine_command", "Decode a world-model rollout beside the ground truth (torch, extra viz)."
+        "dreamerad_models.imagine", "imagine_command", "Decode a world-model rollout beside the ground truth (torch, extra viz).",
+        needs=("torch",),
     ),
     "train": GroupRef(
-        "dreamerad_models.commands", "train", "Train the autoencoder, world model, reward model, SFT policy and GRPO (torch)."
+        "dreamerad_models.commands", "train", "Train the autoencoder, world model, reward model, SFT policy and GRPO (torch).",
+        needs=("torch",),
     ),
     "import": GroupRef(
         "dreamerad_data.commands.importers", "import_group", "Import NavSim metric caches or MCAP files as scene shards."
@@ -43,8 +50,8 @@ GROUPS: dict[str, GroupRef] = {
     "export": GroupRef("dreamerad_data.commands.export", "export", "Export scenes to MCAP with Foxglove schemas (extra viz)."),
 }
 
-#: Errors that are the user's input, shown as one line (no traceback) with exit status 2.
-_USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError)
+#: Errors that are the user's input or environment, shown as one line (no traceback) with exit status 2.
+_USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, MissingPackageError)
 
 
 class LazyGroup(click.Group):
@@ -57,6 +64,8 @@ class LazyGroup(click.Group):
         ref = GROUPS.get(cmd_name)
         if ref is None:
             return None
+        for package in ref.needs:
+            require(package, f"dreamerad {cmd_name}")
         command = getattr(importlib.import_module(ref.module), ref.attribute)
         return command
 
@@ -66,7 +75,31 @@ class LazyGroup(click.Group):
             formatter.write_dl(rows)
 
 
+def _print_version(ctx: click.Context, _param: click.Parameter, value: bool) -> None:
+    """``--version``: print ``dreamerad VERSION`` (the installed toolkit's) and exit 0."""
+    if not value or ctx.resilient_parsing:
+        return
+    from eval.pdm.versions import toolkit_version
+
+    click.echo(f"dreamerad {toolkit_version()}")
+    ctx.exit(0)
+
+
+def _missing_optional_package(exc: ImportError, args: list[str]) -> str | None:
+    """The one-line error when ``exc`` (or the error it was raised from) is a missing optional package, else None."""
+    error: BaseException | None = exc
+    while error is not None:
+        package = (getattr(error, "name", None) or "").split(".")[0]
+        if isinstance(error, ModuleNotFoundError) and package in OPTIONAL_PACKAGES:
+            command = next((a for a in args if not a.startswith("-")), "")
+            return missing_package_message(package, f"dreamerad {command}".rstrip())
+        error = error.__cause__ or error.__context__
+    return None
+
+
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("--version", is_flag=True, expose_value=False, is_eager=True, callback=_print_version,
+              help="Print the toolkit version and exit.")
 @click.option("--traceback", is_flag=True, help="Show the full traceback of an input error.")
 @click.pass_context
 def root(ctx: click.Context, traceback: bool) -> None:
@@ -89,6 +122,12 @@ def main(argv: list[str] | None = None) -> None:
         if "--traceback" in args:
             raise
         click.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    except ImportError as exc:
+        message = _missing_optional_package(exc, args)
+        if message is None or "--traceback" in args:
+            raise
+        click.echo(f"error: {message}", err=True)
         sys.exit(2)
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)

@@ -90,9 +90,6 @@ def render_scene(
 def render(scenes: Path, token: str, out: Path, labels: Path | None, candidates: str, metric: str,
            horizon_s: float, frames: int) -> None:
     """Draw one scene as a bird's-eye view in its ego frame (needs the 'viz' extra)."""
-    try:
-        result = render_scene(scenes, token, out, labels, candidates, metric, horizon_s, frames)
-    except ImportError as exc:  # the 'viz' extra is missing
-        raise click.ClickException(str(exc)) from None
+    result = render_scene(scenes, token, out, labels, candidates, metric, horizon_s, frames)
     click.echo(f"rendered {token} ({result.candidates} candidates, colours from {result.source}, "
                f"{result.frames} {'frames' if result.kind == 'gif' else 'panels'}) to {result.out}")

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from dreamerad_data.extras import require
 from dreamerad_data.mcap_io.layout import FRAME_EGO, FRAME_MAP
 from dreamerad_data.render.geometry import DRIVABLE_LAYERS
 from eval.pdm.inputs import AgentIndex, FloatArray, SceneInputs, TrafficLightStatus
@@ -39,13 +40,11 @@ MAP_LINE_M, LIGHT_LINE_M, ROUTE_LINE_M, CANDIDATE_LINE_M = 0.15, 0.5, 1.0, 0.25
 
 
 def require_foxglove() -> Any:
-    """Import foxglove_schemas_protobuf or raise ImportError naming the ``viz`` extra."""
-    try:
-        import foxglove_schemas_protobuf
-        import mcap_protobuf  # noqa: F401
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError("MCAP export needs foxglove-schemas-protobuf and mcap-protobuf-support: "
-                          "pip install 'dreamerad[viz]'") from exc
+    """Import foxglove_schemas_protobuf, or MissingPackageError naming the ``viz`` extra."""
+    require("foxglove_schemas_protobuf", "MCAP export")
+    require("mcap_protobuf", "MCAP export")
+    import foxglove_schemas_protobuf
+
     return foxglove_schemas_protobuf
 
 

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from dreamerad_data.extras import require
 from dreamerad_data.render.geometry import EgoFrameScene, Polylines, Rings
 from eval.pdm.inputs import FloatArray, IntArray
 
@@ -27,11 +28,10 @@ MOTION_ARROW_S: float = 1.0
 
 
 def require_matplotlib() -> Any:
-    """Import matplotlib or raise ImportError naming the ``viz`` extra (figures use the Agg canvas, no pyplot)."""
-    try:
-        import matplotlib
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError("drawing needs matplotlib: pip install 'dreamerad[viz]'") from exc
+    """Import matplotlib, or MissingPackageError naming the ``viz`` extra (figures use the Agg canvas, no pyplot)."""
+    require("matplotlib", "drawing")
+    import matplotlib
+
     return matplotlib
 
 

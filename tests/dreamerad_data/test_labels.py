@@ -119,11 +119,13 @@ def test_cli_runs_with_the_documented_flags(world, tmp_path, capsys):
         np.testing.assert_array_equal(a["sub_scores"], b["sub_scores"])
 
 
-def test_kill_and_resume_lose_and_duplicate_nothing(world, tmp_path):
+@pytest.mark.parametrize("workers", ["0", "2"])
+def test_kill_and_resume_lose_and_duplicate_nothing(world, tmp_path, workers):
+    """Killed after its first shard (with workers: while they write theirs) and resumed: the reference bytes."""
     root, _, vocab_path, reference = world
     out = tmp_path / "killed"
     args = [sys.executable, "-m", "dreamerad", "labels", "--scenes", str(root / "scenes"), "--vocab",
-            str(vocab_path), "--out", str(out), "--workers", "0", "--k", str(K), "--shard-size", "4",
+            str(vocab_path), "--out", str(out), "--workers", workers, "--k", str(K), "--shard-size", "4",
             "--row-group-scenes", "2"]
     proc = subprocess.Popen(args, cwd=REPO_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
