@@ -16,8 +16,8 @@ OPTIONAL_PACKAGES: dict[str, str | None] = {
     "matplotlib": "viz",
     "foxglove_schemas_protobuf": "viz",
     "mcap_protobuf": "viz",
-    "s3fs": None,
-    "gcsfs": None,
+    "s3fs": "cloud",
+    "gcsfs": "cloud",
     "adlfs": None,
 }
 

@@ -33,6 +33,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from dreamerad_data.output_lock import OutputLock, OutputLocked
+from dreamerad_data.storage import is_url, local_path, url_fs
 from eval.pdm.versions import library_versions, toolkit_version
 
 MANIFEST_NAME = "_manifest.parquet"
@@ -222,9 +223,11 @@ def read_manifest(directory: str | Path) -> Manifest:
 
 def check_outside_inputs(out: str | Path, inputs: Sequence[str | Path]) -> None:
     """Refuse an output that equals, contains or lies inside one of the command's ``inputs``."""
-    target = Path(out).resolve()
+    target = local_path(out).resolve()
     for given in inputs:
-        source = Path(given).resolve()
+        if is_url(given):  # another file system: it cannot overlap a local output
+            continue
+        source = local_path(given).resolve()
         if target == source or source.is_relative_to(target) or target.is_relative_to(source):
             relation = "is" if target == source else ("contains" if source.is_relative_to(target) else "lies inside")
             raise ShardError(f"{out}: the output {relation} the input {given}; choose another --out")
@@ -542,14 +545,8 @@ def verify_shards(
 ExpectedSchema = Callable[[Manifest, str], pa.Schema]
 
 
-def open_shards(
-    directory: str | Path, *, kind: str, schema: pa.Schema | ExpectedSchema, check_hash: bool = True
-) -> Manifest:
-    """Read and verify a shard directory of ``kind``: complete, every shard as listed and in the expected schema
-    (``schema``, of the version in its metadata, or what ``schema(manifest, source)`` derives, raising for a version
-    it cannot read); returns its manifest."""
-    manifest = read_manifest(directory)
-    source = str(manifest_source(directory))
+def _expected_schema(manifest: Manifest, source: str, kind: str, schema: pa.Schema | ExpectedSchema) -> pa.Schema:
+    """The schema the shards must have; ShardError for another kind, an unreadable version or an incomplete run."""
     if manifest.kind != kind:
         raise ShardError(f"{source}: holds {manifest.kind!r} shards, expected {kind!r}")
     if isinstance(schema, pa.Schema):
@@ -564,7 +561,54 @@ def open_shards(
             raise ShardError(str(exc)) from None
     if not manifest.complete:
         raise ShardError(f"{source}: incomplete (an interrupted job; re-run it with --resume)")
+    return expected
+
+
+def open_shards(
+    directory: str | Path, *, kind: str, schema: pa.Schema | ExpectedSchema, check_hash: bool = True
+) -> Manifest:
+    """Read and verify a shard directory of ``kind`` (a path, or an fsspec URL): complete, every shard as listed
+    and in the expected schema (``schema``, of the version in its metadata, or what ``schema(manifest, source)``
+    derives, raising for a version it cannot read); returns its manifest."""
+    if is_url(directory):
+        return _open_url_shards(str(directory), kind=kind, schema=schema, check_hash=check_hash)
+    directory = local_path(directory)
+    manifest = read_manifest(directory)
+    expected = _expected_schema(manifest, str(manifest_source(directory)), kind, schema)
     verify_shards(directory, manifest, check_hash=check_hash, schema=expected)
+    return manifest
+
+
+def _open_url_shards(url: str, *, kind: str, schema: pa.Schema | ExpectedSchema, check_hash: bool) -> Manifest:
+    """``open_shards`` of a directory at an fsspec URL (manifest format 2)."""
+    fs, root = url_fs(url)
+    source = f"{url.rstrip('/')}/{MANIFEST_NAME}"
+    if not fs.exists(f"{root}/{MANIFEST_NAME}"):
+        raise ShardError(f"{source}: manifest not found (not a shard directory?)")
+    manifest = Manifest.from_json(manifest_json_from_parquet(pa.BufferReader(fs.cat_file(f"{root}/{MANIFEST_NAME}")),
+                                                             source), source)
+    expected = _expected_schema(manifest, source, kind, schema)
+    for entry in manifest.shards:
+        where = f"{url.rstrip('/')}/{entry.file}"
+        if not fs.exists(f"{root}/{entry.file}"):
+            raise ShardError(f"{where}: listed in the manifest but missing")
+        with fs.open(f"{root}/{entry.file}", "rb") as handle:
+            if check_hash:
+                digest = hashlib.sha256()
+                for block in iter(lambda: handle.read(1 << 20), b""):
+                    digest.update(block)
+                if digest.hexdigest() != entry.sha256:
+                    raise ShardError(f"{where}: sha256 differs from the manifest (file changed or corrupt)")
+            try:
+                parquet = pq.ParquetFile(handle)
+                rows, actual = parquet.metadata.num_rows, parquet.schema_arrow
+            except Exception as exc:  # pyarrow raises several types for corrupt files
+                raise ShardError(f"{where}: not a readable Parquet file ({exc})") from None
+        if rows != entry.rows:
+            raise ShardError(f"{where}: {rows} rows, the manifest says {entry.rows}")
+        difference = schema_difference(actual, expected)
+        if difference is not None:
+            raise ShardError(f"{where}: {difference}")
     return manifest
 
 

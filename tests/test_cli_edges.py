@@ -50,7 +50,8 @@ def test_every_optional_package_names_its_extra_or_itself():
     assert install_hint("torch") == "pip install 'dreamerad[models]'"
     assert install_hint("ray") == "pip install 'dreamerad[ray]'"
     assert install_hint("matplotlib") == "pip install 'dreamerad[viz]'"
-    assert install_hint("s3fs") == "pip install s3fs" and install_hint("gcsfs") == "pip install gcsfs"
+    assert install_hint("s3fs") == "pip install 'dreamerad[cloud]'" == install_hint("gcsfs")
+    assert install_hint("adlfs") == "pip install adlfs"
     extras = set(re.findall(r"^(\w+) = \[", (REPO_ROOT / "pyproject.toml").read_text(), flags=re.M))
     assert {e for e in OPTIONAL_PACKAGES.values() if e} <= extras
 
@@ -87,7 +88,7 @@ def test_object_store_url_without_its_filesystem_is_one_line_naming_the_package(
     args = ["labels", "--scenes", str(scenes), "--vocab", str(vocab), "--out", url, "--workers", "0"]
     done = _run(_main_without(package, args), tmp_path)
     assert done.returncode == 2, done.stderr
-    assert done.stderr == f"error: --out {url} needs the optional package '{package}': pip install {package}\n"
+    assert done.stderr == f"error: --out {url} needs the optional package '{package}': pip install 'dreamerad[cloud]'\n"
     assert list(tmp_path.iterdir()) == []  # nothing written, not even as a local path
 
 

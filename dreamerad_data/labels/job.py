@@ -1,10 +1,11 @@
 """A label run: scenes + vocabulary -> label shards (one row per scene) with a manifest, resumable.
 
-Scenes are labelled in the scene directory's order and written in that order, so a run is a pure function of its
-inputs (identical shards for identical inputs, whatever the backend or worker count). Resume restarts after the
-last complete shard: rows are scenes, so no scene is lost or written twice. Outputs go to a local directory or any
-fsspec URL (``memory://``, ``s3://`` ...): remote shards are staged in a local temporary directory and uploaded
-shard by shard, each before the manifest that lists it.
+One task per output shard, in the scene directory's order: workers read their scene rows and write their shards
+(``shard_tasks``), this process commits them in order, so a run is a pure function of its inputs (identical shards
+for identical inputs, whatever the backend or worker count). Resume restarts after the last complete shard: rows
+are scenes, so no scene is lost or written twice. Scenes and outputs may be local directories or fsspec URLs every
+worker reaches (``s3://``, ``gs://``, ``local://``; ``memory://`` with ``--workers 0`` only): at a URL a worker
+uploads its shard under the temporary name and this process moves it once the manifest lists it as pending.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ from dreamerad_data.shards import (
     prepare_output_directory,
     shard_name,
 )
+from dreamerad_data.storage import is_url, local_path
 from dreamerad_data.vocab import check_vocabulary, vocabulary_hash
 from eval.pdm.inputs import FloatArray, IntArray
 
@@ -78,16 +80,6 @@ def scenes_fingerprint(manifest: Manifest) -> dict[str, Any]:
     """Rows and a hash of the scene shards' hashes: ties a label run to its exact scene inputs."""
     digest = hashlib.sha256("".join(s.sha256 for s in manifest.shards).encode()).hexdigest()[:16]
     return {"rows": manifest.total_rows, "shards_sha256": digest}
-
-
-def _is_remote(out: str | Path) -> bool:
-    text = str(out)
-    return "://" in text and not text.startswith("file://")
-
-
-def _local_path(out: str | Path) -> Path:
-    text = str(out)
-    return Path(text[len("file://"):] if text.startswith("file://") else text)
 
 
 class _RemoteOutput:
@@ -245,7 +237,7 @@ def run_labels(
         "row_group_scenes": row_group_scenes,
     }
     total = scene_manifest.total_rows
-    remote = _is_remote(out)
+    remote = is_url(out)
     if remote:
         _check_workers_reach(str(out), backend, workers)
         output: ShardWriter[Any] | _RemoteOutput = _RemoteOutput(
@@ -253,7 +245,7 @@ def run_labels(
         directory = str(out)
     else:
         path = prepare_output_directory(
-            _local_path(out), kind=LABEL_SHARD_KIND, resume=resume, overwrite=overwrite,
+            local_path(out), kind=LABEL_SHARD_KIND, resume=resume, overwrite=overwrite,
             inputs=[scenes, *extra_inputs],
         )
         output = ShardWriter(

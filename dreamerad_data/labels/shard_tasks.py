@@ -24,6 +24,7 @@ from dreamerad_data.labels.pipeline import LabelConfig, StageSeconds, label_scen
 from dreamerad_data.labels.schema import SceneLabels, label_schema, labels_to_table
 from dreamerad_data.scene import Scene
 from dreamerad_data.schema import table_to_scenes
+from dreamerad_data.storage import is_url, local_path, open_member, url_fs
 from dreamerad_data.shards import SHARD_COMPRESSION, TMP_SUFFIX, Manifest, ShardError, sha256_file, shard_name
 from eval.pdm.inputs import FloatArray, IntArray
 
@@ -87,7 +88,8 @@ def plan_shard_tasks(scenes: str | Path, manifest: Manifest, start_row: int, fir
     groups: list[tuple[str, int, int, int]] = []  # (file, row group, first global row, rows)
     row = 0
     for entry in manifest.shards:
-        meta = pq.ParquetFile(Path(scenes) / entry.file).metadata
+        with open_member(scenes, entry.file) as handle:
+            meta = pq.read_metadata(handle)
         for g in range(meta.num_row_groups):
             n = meta.row_group(g).num_rows
             groups.append((entry.file, g, row, n))
@@ -113,20 +115,21 @@ def plan_shard_tasks(scenes: str | Path, manifest: Manifest, start_row: int, fir
 def iter_task_scenes(scenes: str, task: ShardTask) -> Iterator[Scene]:
     """The task's scenes in row order, one scene row group in memory at a time."""
     for piece in task.slices:
-        path = Path(scenes) / piece.file
-        parquet = pq.ParquetFile(path)
-        skip, left = piece.skip, piece.take
-        for g in piece.row_groups:
-            if left <= 0:
-                break
-            table = parquet.read_row_group(g)
-            if skip >= table.num_rows:
-                skip -= table.num_rows
-                continue
-            part = table.slice(skip, left)
-            skip = 0
-            left -= part.num_rows
-            yield from table_to_scenes(part, str(path))
+        where = f"{str(scenes).rstrip('/')}/{piece.file}"
+        with open_member(scenes, piece.file) as handle:
+            parquet = pq.ParquetFile(handle)
+            skip, left = piece.skip, piece.take
+            for g in piece.row_groups:
+                if left <= 0:
+                    break
+                table = parquet.read_row_group(g)
+                if skip >= table.num_rows:
+                    skip -= table.num_rows
+                    continue
+                part = table.slice(skip, left)
+                skip = 0
+                left -= part.num_rows
+                yield from table_to_scenes(part, where)
 
 
 def _task_labels(task: ShardTask, context: LabelContext) -> Iterator[tuple[SceneLabels, StageSeconds]]:
@@ -140,10 +143,6 @@ def _task_labels(task: ShardTask, context: LabelContext) -> Iterator[tuple[Scene
         yield label_scene_timed(scene, context.vocabulary, context.config, chosen)
 
 
-def _is_url(out: str) -> bool:
-    return "://" in out and not out.startswith("file://")
-
-
 def write_label_shard(task: ShardTask, context: LabelContext) -> ShardResult:
     """Label the task's scenes and write ``part-NNNNN.parquet.tmp`` into the output, row group by row group of
     ``row_group_scenes`` scenes, fsynced (for a URL: written locally, then uploaded under that name). The driver
@@ -153,7 +152,7 @@ def write_label_shard(task: ShardTask, context: LabelContext) -> ShardResult:
     schema = context.schema
     name = shard_name(task.index) + TMP_SUFFIX
     with tempfile.TemporaryDirectory(prefix="labels-") as staging:
-        path = Path(staging) / name if _is_url(context.out) else Path(context.out) / name
+        path = Path(staging) / name if is_url(context.out) else local_path(context.out) / name
         stages, rows, buffer = StageSeconds(), 0, []
         with threadpool_limits(limits=1), pq.ParquetWriter(path, schema, compression=SHARD_COMPRESSION) as writer:
             for labels, seconds in _task_labels(task, context):
@@ -170,9 +169,7 @@ def write_label_shard(task: ShardTask, context: LabelContext) -> ShardResult:
         with open(path, "rb+") as handle:
             os.fsync(handle.fileno())
         digest = sha256_file(path)
-        if _is_url(context.out):
-            import fsspec
-
-            fs, root = fsspec.core.url_to_fs(context.out)
-            fs.put_file(str(path), f"{root.rstrip('/')}/{name}")
+        if is_url(context.out):
+            fs, root = url_fs(context.out)
+            fs.put_file(str(path), f"{root}/{name}")
     return ShardResult(task.index, rows, digest, stages)

@@ -60,3 +60,17 @@ def test_memory_urls_are_refused_when_workers_write_the_shards(tmp_path):
     with pytest.raises(ShardError, match="memory:// is private to this process"):
         run_labels(tmp_path / "scenes", vocabulary, "memory://labels-private/out", config=CONFIG, workers=2)
     assert not fsspec.filesystem("memory").exists("/labels-private")
+
+
+def test_scenes_and_labels_at_urls_give_the_local_bytes(tmp_path):
+    """Scenes read from an fsspec URL by the pool workers themselves, labels written to one."""
+    synth(6, 5, "train", tmp_path / "scenes", shard_size=3, progress=False)
+    vocabulary = np.stack([s.inputs.human_future for s in read_scenes(tmp_path / "scenes")])
+    local = run_labels(tmp_path / "scenes", vocabulary, tmp_path / "local", config=CONFIG, workers=0, shard_size=2)
+    url = run_labels(f"local://{tmp_path}/scenes", vocabulary, f"local://{tmp_path}/remote", config=CONFIG,
+                     workers=2, shard_size=2)
+    assert url.scenes_total == local.scenes_total == 6
+    expected = read_manifest(tmp_path / "local")
+    got = read_manifest(tmp_path / "remote")
+    assert got.complete and [(s.file, s.sha256) for s in got.shards] == [(s.file, s.sha256) for s in expected.shards]
+    assert got.config == expected.config
