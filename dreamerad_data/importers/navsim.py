@@ -432,6 +432,70 @@ def import_log(entries: Sequence[CacheEntry], split: str = "test", skip_bad: boo
     return [next(linked) if isinstance(item, Scene) else item for item in items]
 
 
+@dataclass(frozen=True)
+class ImportUnit:
+    """One unit of work for a worker: a log's entries (``import_log``), or with ``recheck`` the entries an
+    interrupted ``--skip-bad`` import did not write, read again for their report lines."""
+
+    entries: tuple[CacheEntry, ...]
+    split: str
+    skip_bad: bool
+    recheck: bool = False
+
+
+def import_unit(unit: ImportUnit) -> list[Scene | BadEntry]:
+    """Run one ``ImportUnit`` (in a worker: the cache files are read and unpickled there). A rechecked entry that
+    imports now raises CacheError: the cache changed since the interrupted run."""
+    if not unit.recheck:
+        return import_log(unit.entries, unit.split, unit.skip_bad)
+    bad: list[Scene | BadEntry] = []
+    for entry in unit.entries:
+        try:
+            import_entry(entry, unit.split)
+        except CacheError as exc:
+            bad.append(BadEntry.from_error(exc))
+        else:
+            raise CacheError(CHANGED_SINCE_INTERRUPTED, entry.path, entry.token)
+    return bad
+
+
+#: The problem of an entry that an interrupted ``--skip-bad`` import skipped and that imports now.
+CHANGED_SINCE_INTERRUPTED = (
+    "bad in the interrupted import, readable now: the cache changed since (use --overwrite instead of --resume)"
+)
+
+
+@dataclass(frozen=True)
+class ResumePoint:
+    """Where an interrupted import continues. Log ``first_log`` (an index into ``log_groups``) is imported again
+    whole, as its EC links need the whole log; its first ``entries_done`` entries were written or skipped as bad by
+    the interrupted run. ``skipped`` are the entries of the logs before it that it did not write (bad entries of a
+    ``--skip-bad`` run, to report again)."""
+
+    first_log: int
+    entries_done: int
+    skipped: tuple[CacheEntry, ...]
+
+
+def resume_point(groups: Sequence[Sequence[CacheEntry]], written_tokens: Sequence[str]) -> ResumePoint | None:
+    """The ``ResumePoint`` of an import whose shards hold ``written_tokens`` (in row order), or None when they are
+    not a sub-sequence of the index's entries in ``log_groups`` order (the shards were not written from it)."""
+    if not written_tokens:
+        return ResumePoint(0, 0, ())
+    position, skipped = 0, []
+    for number, entries in enumerate(groups):
+        unmatched = []
+        for done, entry in enumerate(entries, start=1):
+            if entry.token == written_tokens[position]:
+                position += 1
+                if position == len(written_tokens):
+                    return ResumePoint(number, done, tuple(skipped))
+            else:
+                unmatched.append(entry)
+        skipped.extend(unmatched)
+    return None
+
+
 def iter_cache(
     cache_dir: str | Path, split: str = "test", skip_bad: bool = False
 ) -> Iterator[Scene | BadEntry]:
