@@ -84,12 +84,20 @@ def _failure(error: BaseException) -> _Failure:
     return _Failure(RuntimeError, (f"{type(error).__name__}: {error}",), {}, text)
 
 
-def call_unit(function: Callable[[Unit], Result], unit: Unit) -> _Done[Result] | _Failure:
-    """``function(unit)`` in a worker: its value, or the exception it raised as a ``_Failure``."""
+def call_unit(function: Callable[..., Result], unit: Unit, *shared: Any) -> _Done[Result] | _Failure:
+    """``function(unit, *shared)`` in a worker: its value, or the exception it raised as a ``_Failure``."""
     try:
-        return _Done(function(unit))
+        return _Done(function(unit, *shared))
     except Exception as error:  # noqa: BLE001 - every failure goes back to the driver
         return _failure(error)
+
+
+#: The run's shared object inside a pool worker, set once by ``_init_worker`` (a pool serves one map).
+_WORKER_SHARED: list[Any] = []
+
+
+def _call_with_shared(function: Callable[..., Result], unit: Unit) -> _Done[Result] | _Failure:
+    return call_unit(function, unit, *_WORKER_SHARED[-1:])
 
 
 def _unwrap(outcome: _Done[Result] | _Failure) -> Result:
@@ -98,9 +106,11 @@ def _unwrap(outcome: _Done[Result] | _Failure) -> Result:
     return outcome.value
 
 
-def _init_worker(parent_pid: int) -> None:
-    """Pool-worker initializer: die with the driver, leave Ctrl-C to it, one BLAS / OpenMP thread."""
+def _init_worker(parent_pid: int, shared: tuple[Any, ...]) -> None:
+    """Pool-worker initializer: die with the driver, leave Ctrl-C to it, one BLAS / OpenMP thread; keep the map's
+    shared object (if any) for every unit of this worker."""
     die_with_parent(parent_pid)
+    _WORKER_SHARED.extend(shared)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     from threadpoolctl import threadpool_limits
 
@@ -119,27 +129,34 @@ def check_backend(backend: str, workers: int) -> None:
 
 
 def ordered_map(
-    function: Callable[[Unit], Result], units: Iterable[Unit], *, workers: int = 0, backend: str = "local"
+    function: Callable[..., Result], units: Iterable[Unit], *, workers: int = 0, backend: str = "local",
+    shared: Any = None, ray_address: str | None = None,
 ) -> Iterator[Result]:
-    """``function(unit)`` for each unit, in input order, on ``backend`` with ``workers`` processes (module
-    docstring). ``function`` and the units must pickle (a module-level function and plain data)."""
+    """``function(unit)`` for each unit, or ``function(unit, shared)`` when ``shared`` is given, in input order, on
+    ``backend`` with ``workers`` processes (module docstring). ``shared`` (a vocabulary, a config ...) reaches each
+    worker once: as the pool initializer's argument, or as one ``ray.put`` object, never with every unit.
+    ``ray_address`` joins that Ray cluster (else ``RAY_ADDRESS``). ``function`` and the units must pickle (a
+    module-level function and plain data). Closing the iterator early cancels the queued units and waits for the
+    running ones."""
     check_backend(backend, workers)
+    extra = () if shared is None else (shared,)
     if backend == "ray":
-        return _ray_map(function, units, workers)
+        return _ray_map(function, units, workers, extra, ray_address)
     if workers == 0:
-        return (function(unit) for unit in units)
-    return _pool_map(function, units, workers)
+        return (function(unit, *extra) for unit in units)
+    return _pool_map(function, units, workers, extra)
 
 
-def _pool_map(function: Callable[[Unit], Result], units: Iterable[Unit], workers: int) -> Iterator[Result]:
+def _pool_map(function: Callable[..., Result], units: Iterable[Unit], workers: int,
+              shared: tuple[Any, ...]) -> Iterator[Result]:
     context = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(
-        max_workers=workers, mp_context=context, initializer=_init_worker, initargs=(os.getpid(),)
+        max_workers=workers, mp_context=context, initializer=_init_worker, initargs=(os.getpid(), shared)
     )
     pending: collections.deque[Future[Any]] = collections.deque()
     try:
         for unit in units:
-            pending.append(pool.submit(call_unit, function, unit))
+            pending.append(pool.submit(_call_with_shared, function, unit))
             if len(pending) >= IN_FLIGHT_PER_WORKER * workers:
                 yield _unwrap(pending.popleft().result())
         while pending:
@@ -148,16 +165,17 @@ def _pool_map(function: Callable[[Unit], Result], units: Iterable[Unit], workers
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def ray_session(workers: int) -> Any:
-    """The ``ray`` module with a session: the running one, else the cluster at ``RAY_ADDRESS``, else a new local
-    one of ``workers`` CPUs (0 = all) whose processes all die with this one (``dreamerad_data.ray_reaper``)."""
+def ray_session(workers: int, address: str | None = None) -> Any:
+    """The ``ray`` module with a session: the running one, else the cluster at ``address`` or ``RAY_ADDRESS``,
+    else a new local one of ``workers`` CPUs (0 = all) whose processes all die with this one
+    (``dreamerad_data.ray_reaper``)."""
     require("ray", "--backend ray")
     import ray
 
     from dreamerad_data.ray_reaper import init_local_ray
 
     if not ray.is_initialized():
-        address = os.environ.get("RAY_ADDRESS")
+        address = address or os.environ.get("RAY_ADDRESS")
         if address:
             ray.init(address=address, log_to_driver=False)
         else:
@@ -165,14 +183,16 @@ def ray_session(workers: int) -> Any:
     return ray
 
 
-def _ray_map(function: Callable[[Unit], Result], units: Iterable[Unit], workers: int) -> Iterator[Result]:
-    ray = ray_session(workers)
+def _ray_map(function: Callable[..., Result], units: Iterable[Unit], workers: int, shared: tuple[Any, ...],
+             address: str | None) -> Iterator[Result]:
+    ray = ray_session(workers, address)
     remote = ray.remote(num_cpus=1)(call_unit)
+    shared_refs = tuple(ray.put(x) for x in shared)  # the object store holds it once; tasks get it zero-copy
     slots = workers or max(int(ray.cluster_resources().get("CPU", 1)), 1)
     pending: collections.deque[Any] = collections.deque()
     try:
         for unit in units:
-            pending.append(remote.remote(function, unit))
+            pending.append(remote.remote(function, unit, *shared_refs))
             if len(pending) >= IN_FLIGHT_PER_WORKER * slots:
                 yield _unwrap(ray.get(pending.popleft()))
         while pending:
