@@ -47,7 +47,7 @@ GROUPS: dict[str, GroupRef] = {
         "dreamerad_data.commands.importers", "import_group", "Import NavSim metric caches or MCAP files as scene shards."
     ),
     "render": GroupRef("dreamerad_data.commands.render", "render", "Draw a scene as a bird's-eye view PNG or GIF (extra viz)."),
-    "export": GroupRef("dreamerad_data.commands.export", "export", "Export scenes to MCAP with Foxglove schemas (extra viz)."),
+    "export": GroupRef("dreamerad_data.commands.export", "export", "Export scenes to MCAP (extra viz), or labels as GTRS score pickles."),
 }
 
 #: Errors that are the user's input or environment, shown as one line (no traceback) with exit status 2.

@@ -1,7 +1,8 @@
 """Trajectory vocabularies: k-means over human futures (8 poses, 0.5 s, rear-axle ego frame), load/save, coverage.
 
 A vocabulary is ``[V, 8, 3]`` float64 (x [m], y [m], heading [rad]) at 0.5 s. The widely used GTRS files hold
-``[V, 40, 3]`` at 0.1 s; loading one takes every fifth pose (t = 0.5, 1.0, ..., 4.0 s). The paper's 8192-entry
+``[V, 40, 3]`` at 0.1 s; ``load_vocabulary`` takes every fifth pose (t = 0.5, 1.0, ..., 4.0 s), label runs keep
+all 40 (``check_vocabulary``). The paper's 8192-entry
 vocabulary needs >= 100k training scenes (k <= N / 4 is enforced) or the GTRS file.
 """
 
@@ -21,6 +22,8 @@ POSE_INTERVAL_S = 0.5
 #: GTRS vocabulary layout: 40 poses at 0.1 s.
 GTRS_NUM_POSES = 40
 GTRS_STRIDE = 5
+#: GTRS's ``TrajectorySampling(time_horizon=4, interval_length=0.1)``.
+GTRS_POSE_INTERVAL_S = 0.1
 #: Each cluster needs at least this many training trajectories on average.
 MIN_TRAJECTORIES_PER_CLUSTER = 4
 
@@ -42,18 +45,20 @@ class KMeansConfig:
     batch_size: int = 4096
 
 
-def check_vocabulary(vocabulary: np.ndarray, source: str) -> FloatArray:
-    """``[V, 8, 3]`` (or GTRS ``[V, 40, 3]``, subsampled) finite array -> ``[V, 8, 3]`` float64; else VocabularyError."""
+def check_vocabulary(vocabulary: np.ndarray, source: str, *, subsample: bool = False) -> FloatArray:
+    """``[V, 8, 3]`` at 0.5 s or GTRS ``[V, 40, 3]`` at 0.1 s, finite and numeric -> the same layout as float64 (so
+    labels score a 0.1 s vocabulary's 40 poses as NavSim would); ``subsample`` takes every fifth pose of a
+    ``[V, 40, 3]`` (t = 0.5 ... 4.0 s) for the consumers of ``[V, 8, 3]``. VocabularyError otherwise."""
     array = np.asarray(vocabulary)
     if array.ndim != 3 or array.shape[2] != 3 or array.shape[1] not in (NUM_POSES, GTRS_NUM_POSES) or not len(array):
         raise VocabularyError(
             f"{source}: vocabulary shape {array.shape}, expected (V, {NUM_POSES}, 3) at {POSE_INTERVAL_S} s "
-            f"or GTRS (V, {GTRS_NUM_POSES}, 3) at 0.1 s with V >= 1"
+            f"or GTRS (V, {GTRS_NUM_POSES}, 3) at {GTRS_POSE_INTERVAL_S} s with V >= 1"
         )
     if not np.issubdtype(array.dtype, np.number):
         raise VocabularyError(f"{source}: vocabulary dtype {array.dtype} is not numeric")
     array = array.astype(np.float64)
-    if array.shape[1] == GTRS_NUM_POSES:
+    if subsample and array.shape[1] == GTRS_NUM_POSES:
         array = array[:, GTRS_STRIDE - 1 :: GTRS_STRIDE]
     bad = ~np.isfinite(array).all(axis=(1, 2))
     if bad.any():
@@ -61,20 +66,21 @@ def check_vocabulary(vocabulary: np.ndarray, source: str) -> FloatArray:
     return np.ascontiguousarray(array)
 
 
-def load_vocabulary(path: str | Path) -> FloatArray:
-    """Read a ``.npy`` vocabulary (ours or GTRS) -> checked ``[V, 8, 3]`` float64."""
+def load_vocabulary(path: str | Path, *, subsample: bool = True) -> FloatArray:
+    """Read a ``.npy`` vocabulary (ours or GTRS) -> checked ``[V, 8, 3]`` float64; ``subsample=False`` keeps a GTRS
+    file's ``[V, 40, 3]`` at 0.1 s (what ``dreamerad labels`` scores)."""
     try:
         array = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as exc:
         raise VocabularyError(f"{path}: cannot read vocabulary ({exc})") from None
-    return check_vocabulary(array, str(path))
+    return check_vocabulary(array, str(path), subsample=subsample)
 
 
 def save_vocabulary(path: str | Path, vocabulary: FloatArray) -> Path:
     """Write a checked ``[V, 8, 3]`` vocabulary as float64 ``.npy``; returns the path."""
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    np.save(out, check_vocabulary(vocabulary, str(path)), allow_pickle=False)
+    np.save(out, check_vocabulary(vocabulary, str(path), subsample=True), allow_pickle=False)
     return out
 
 
@@ -91,7 +97,7 @@ def build_vocabulary(futures: FloatArray, config: KMeansConfig) -> FloatArray:
     (end x, end y) so the order does not depend on the solver's labelling."""
     from sklearn.cluster import KMeans, MiniBatchKMeans
 
-    futures = check_vocabulary(futures, "training futures")
+    futures = check_vocabulary(futures, "training futures", subsample=True)
     n = futures.shape[0]
     if config.k < 1 or config.k * MIN_TRAJECTORIES_PER_CLUSTER > n:
         raise VocabularyError(

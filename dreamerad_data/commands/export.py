@@ -1,6 +1,8 @@
-"""``dreamerad export``: write scenes to other tools' formats (``mcap``: Foxglove schemas, docs/mcap.md).
+"""``dreamerad export``: write scenes to other tools' formats (``mcap``: Foxglove schemas, docs/mcap.md) and
+whole-vocabulary labels to GTRS's score pickle (``gtrs``, docs/gtrs.md).
 
-``export_mcap`` is the plain typed function; the click command below is a thin wrapper that prints.
+``export_mcap`` and ``dreamerad_data.gtrs.export_gtrs`` are the plain typed functions; the click commands below are
+thin wrappers that print.
 """
 
 from __future__ import annotations
@@ -67,7 +69,7 @@ def export_mcap(
 
 @click.group("export")
 def export() -> None:
-    """Export scene shards to other formats."""
+    """Export scene shards and label shards to other formats."""
 
 
 @export.command("mcap")
@@ -81,10 +83,23 @@ def export() -> None:
 def export_mcap_cli(scenes: Path, out: Path, tokens: tuple[str, ...], labels: Path | None, candidates: str) -> None:
     """Write scenes to MCAP with Foxglove schemas (needs the 'viz' extra); see docs/mcap.md."""
     wanted = tuple(t for group in tokens for t in group.split(",") if t)
-    try:
-        summary = export_mcap(scenes, out, wanted, labels, candidates)
-    except ImportError as exc:  # the 'viz' extra is missing
-        raise click.ClickException(str(exc)) from None
+    summary = export_mcap(scenes, out, wanted, labels, candidates)
     messages = sum(summary.messages.values())
     click.echo(f"exported {summary.scenes} scenes ({messages} messages on {len(summary.messages)} topics) "
                f"to {summary.out}")
+
+
+@export.command("gtrs")
+@click.option("--labels", type=click.Path(path_type=Path), required=True,
+              help="Label shard directory made with dreamerad labels --all-candidates.")
+@click.option("--out", type=click.Path(path_type=Path), required=True, help="Output .pkl.")
+@click.option("--horizon", type=float, default=4.0, show_default=True, help="Label horizon to export [s].")
+@click.option("--overwrite", is_flag=True, help="Replace an existing --out.")
+def export_gtrs_cli(labels: Path, out: Path, horizon: float, overwrite: bool) -> None:
+    """Write GTRS's per-token vocabulary score pickle {token: {metric: float16 [V]}}; see docs/gtrs.md."""
+    from dreamerad_data.gtrs import export_gtrs
+
+    result = export_gtrs(labels, out, horizon, overwrite=overwrite)
+    human_filter = f"on ({result.filter_variant})" if result.human_filter else "off"
+    click.echo(f"exported {result.tokens} scenes x {result.vocabulary_size} candidates at {result.horizon_s:g} s "
+               f"(human filter {human_filter}) to {result.out}")

@@ -4,6 +4,9 @@ A vocabulary trajectory is kept when its end state (x, y, heading) lies within `
 human future's end state and its heading within ``max_dheading_deg`` (wrapped: min(|a - b|, 2 pi - |a - b|)). The
 kept candidates are sorted by |dy| (stable, ties by vocabulary index) and K equally spaced ones are taken. With
 fewer than K passing, all are kept and the rest is padding (index -1, mask False); K never changes.
+
+``all_candidates`` (Hydra-MDP / GTRS-style training) skips the filter: every vocabulary row is a candidate, in
+vocabulary order, and K must be the vocabulary size V.
 """
 
 from __future__ import annotations
@@ -27,15 +30,30 @@ class FilterConfig:
     max_dy_m: float = 5.0
     max_dheading_deg: float = 20.0
     k: int = 256
+    #: Every vocabulary row, in vocabulary order, no thresholds (``k`` = the vocabulary size V).
+    all_candidates: bool = False
 
-    def validate(self) -> None:
-        """Positive thresholds and K >= 1 (ValueError naming the option otherwise)."""
+    def validate(self, vocabulary_size: int | None = None) -> None:
+        """Positive thresholds and K >= 1; with ``all_candidates``, K = ``vocabulary_size`` when that is given
+        (ValueError naming the option otherwise)."""
         for name in ("max_dx_m", "max_dy_m", "max_dheading_deg"):
             value = getattr(self, name)
             if not np.isfinite(value) or value < 0:
                 raise ValueError(f"filter {name} must be a finite value >= 0, got {value}")
         if self.k < 1:
             raise ValueError(f"filter k must be >= 1, got {self.k}")
+        if not isinstance(self.all_candidates, bool):
+            raise ValueError(f"filter all_candidates must be True or False, got {self.all_candidates!r}")
+        if self.all_candidates and vocabulary_size is not None and self.k != vocabulary_size:
+            raise ValueError(f"filter k must equal the vocabulary size with all_candidates (--all-candidates): "
+                             f"k = {self.k}, V = {vocabulary_size}")
+
+
+def all_candidates_config(vocabulary_size: int) -> FilterConfig:
+    """The filter config of whole-vocabulary labels: every one of ``vocabulary_size`` rows, K = V."""
+    config = FilterConfig(k=int(vocabulary_size), all_candidates=True)
+    config.validate(vocabulary_size)
+    return config
 
 
 @dataclass(frozen=True)
@@ -84,8 +102,14 @@ def spread_indices(n: int, k: int) -> IntArray:
 def filter_vocabulary(
     vocabulary: FloatArray, human_future: FloatArray, config: FilterConfig = FilterConfig()
 ) -> FilteredVocabulary:
-    """The paper's filter of ``vocabulary [V, 8, 3]`` around ``human_future [8, 3]`` -> K candidates (padded)."""
+    """The paper's filter of ``vocabulary [V, N, 3]`` (N = 8 at 0.5 s or 40 at 0.1 s, the last pose at 4 s)
+    around ``human_future [8, 3]`` -> K candidates (padded); with ``all_candidates`` all V rows in order."""
     delta = end_deltas(vocabulary, human_future)
+    if config.all_candidates:
+        v = vocabulary.shape[0]
+        config.validate(v)
+        return FilteredVocabulary(indices=np.arange(v, dtype=np.int32), valid=np.ones(v, dtype=bool),
+                                  end_delta=delta, num_passing=v)
     passing = (
         (np.abs(delta[:, 0]) <= config.max_dx_m)
         & (np.abs(delta[:, 1]) <= config.max_dy_m)

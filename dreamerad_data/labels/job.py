@@ -216,9 +216,9 @@ def run_labels(
     """
     from tqdm import tqdm
 
-    config.filter.validate()
     check_backend(backend, workers)
     vocabulary = check_vocabulary(vocabulary, "vocabulary")
+    config.filter.validate(int(vocabulary.shape[0]))
     if shard_size < 1 or row_group_scenes < 1:
         raise ShardError(f"{out}: --shard-size and --row-group-scenes must be >= 1, got {shard_size}, {row_group_scenes}")
     started = time.perf_counter()
@@ -229,7 +229,10 @@ def run_labels(
     manifest_config: dict[str, Any] = {
         "producer": "dreamerad_data.labels",
         "scenes": scenes_fingerprint(scene_manifest),
-        "vocabulary": {"hash": vocabulary_hash(vocabulary), "size": int(vocabulary.shape[0])},
+        # the hash of the 8-pose (0.5 s) form identifies the vocabulary downstream (latents, GRPO, render) whatever
+        # the sampling scored here; "poses" says which (8 at 0.5 s, or 40 at 0.1 s)
+        "vocabulary": {"hash": vocabulary_hash(check_vocabulary(vocabulary, "vocabulary", subsample=True)),
+                       "size": int(vocabulary.shape[0]), "poses": int(vocabulary.shape[1])},
         "candidates": "filter" if candidates is None else f"given:{candidate_sets_hash(candidates)}",
         "k": table_k,
         "labels": config.to_json(),

@@ -22,7 +22,7 @@ CANDIDATE_ID_OFFSET = 1
 
 def vocabulary_entry(vocabulary: FloatArray) -> dict[str, Any]:
     """The manifest's ``{"hash", "size"}`` of a ``[V, 8, 3]`` vocabulary (the label manifest's entry)."""
-    return {"hash": vocabulary_hash(vocabulary), "size": int(vocabulary.shape[0])}
+    return {"hash": vocabulary_hash(vocabulary), "size": int(vocabulary.shape[0]), "poses": int(vocabulary.shape[1])}
 
 
 def label_candidates(labels_dir: str | Path, vocabulary: FloatArray, max_candidates: int | None = None) -> dict[str, IntArray]:

@@ -28,6 +28,7 @@ from eval.leaderboard.checks import (
     CheckConfig,
     CheckReport,
     check_submission,
+    pose_interval_s,
     scorable_poses,
 )
 from eval.leaderboard.raw import RawSubmission, read_raw
@@ -199,8 +200,13 @@ def _tasks(
         previous = _previous(index, entry, stage_poses, pairs)
         # NavSim filters ORIGINAL frames only; stage-2 follow-ups are synthetic frames (SceneFrameType.SYNTHETIC).
         human_filter = options.human_filter and entry.stage != 2 and not entry.synthetic
-        yield ScoreTask(scene.token, entry.stage, scene.inputs, stage_poses[scene.token], human_filter,
-                        *(previous if previous else (None, None, None)))
+        plan = stage_poses[scene.token]
+        # each plan at its own sampling (8 poses at 0.5 s or 40 at 0.1 s), as NavSim reads a Trajectory's
+        interval_s = pose_interval_s(plan, options.check)
+        previous_interval_s = pose_interval_s(previous[1], options.check) if previous else interval_s
+        yield ScoreTask(scene.token, entry.stage, scene.inputs, plan, human_filter,
+                        *(previous if previous else (None, None, None)), interval_s=interval_s,
+                        previous_interval_s=previous_interval_s)
 
 
 def _batches(tasks: Iterator[ScoreTask], size: int) -> Iterator[list[ScoreTask]]:

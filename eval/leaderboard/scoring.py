@@ -16,7 +16,15 @@ from eval.pdm import PDMScoreResult, PreviousPlans, score
 from eval.pdm.aggregate import normalise_progress_v1, pdms_v1
 from eval.pdm.config import DEFAULT_CONFIG
 from eval.pdm.human_filter import SUB_SCORES
-from eval.pdm.inputs import FRAME_INTERVAL_S, EgoStates, FloatArray, InputError, SceneInputs, StateIndex
+from eval.pdm.inputs import (
+    FRAME_INTERVAL_S,
+    TRAJECTORY_INTERVAL_S,
+    EgoStates,
+    FloatArray,
+    InputError,
+    SceneInputs,
+    StateIndex,
+)
 
 #: PDMS v1 parts reported per token (NavSim v1.1, no human filter).
 PDMS_V1_FIELDS: tuple[str, ...] = ("no_at_fault_collisions", "drivable_area_compliance",
@@ -38,8 +46,9 @@ class Explained:
 
 @dataclass(frozen=True)
 class ScoreTask:
-    """One token to score: the scene inputs and poses ``[8, 3]``; ``previous_initial`` / ``previous_poses`` and the
-    start-time gap ``previous_gap_s`` [s] (None: 0.5 s) of the previous frame for EC."""
+    """One token to score: the scene inputs and poses ``[N, 3]`` at ``interval_s`` (8 at 0.5 s or 40 at 0.1 s);
+    ``previous_initial`` / ``previous_poses`` (at ``previous_interval_s``) and the start-time gap
+    ``previous_gap_s`` [s] (None: 0.5 s) of the previous frame for EC."""
 
     token: str
     stage: int
@@ -49,6 +58,8 @@ class ScoreTask:
     previous_initial: EgoStates | None = None
     previous_poses: FloatArray | None = None
     previous_gap_s: float | None = None
+    interval_s: float = TRAJECTORY_INTERVAL_S
+    previous_interval_s: float = TRAJECTORY_INTERVAL_S
 
 
 @dataclass(frozen=True)
@@ -118,9 +129,11 @@ def score_task(task: ScoreTask) -> TokenScore:
     """Score one token (pairwise mode, 4 s); EC weighted in when the previous frame's plan is given."""
     previous = None
     if task.previous_initial is not None and task.previous_poses is not None:
-        previous = PreviousPlans(task.previous_initial, task.previous_poses[None], gap_s=task.previous_gap_s)
+        previous = PreviousPlans(task.previous_initial, task.previous_poses[None], interval_s=task.previous_interval_s,
+                                 gap_s=task.previous_gap_s)
     try:
-        result = score(task.inputs, task.poses[None], human_filter=task.human_filter, previous=previous)
+        result = score(task.inputs, task.poses[None], interval_s=task.interval_s, human_filter=task.human_filter,
+                       previous=previous)
     except InputError as exc:  # NavSim's run_pdm_score: a token whose scoring fails gets the empty row
         return TokenScore.failed(task.token, task.stage, f"scoring failed: {exc}")
     values = (*(float(v) for v in result.sub_scores[0, 0]), float(result.two_frame_extended_comfort[0]),

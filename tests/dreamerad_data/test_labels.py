@@ -77,7 +77,7 @@ def test_manifest_records_vocabulary_scorer_config_and_versions(world):
     config = manifest.config
     from dreamerad_data.vocab import vocabulary_hash
 
-    assert config["vocabulary"] == {"hash": vocabulary_hash(vocabulary), "size": 15}
+    assert config["vocabulary"] == {"hash": vocabulary_hash(vocabulary), "size": 15, "poses": 8}
     assert config["labels"]["mode"] == "pairwise" and config["labels"]["human_filter"] is False
     assert config["labels"]["filter"] == {"max_dx_m": 10.0, "max_dy_m": 5.0, "max_dheading_deg": 20.0, "k": K}
     assert len(config["labels"]["scorer_config_hash"]) == 16 and config["scenes"]["rows"] == N_SCENES

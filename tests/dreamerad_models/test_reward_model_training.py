@@ -139,7 +139,7 @@ def test_training_lowers_the_loss_and_the_checkpoint_carries_configs(world, tmp_
     assert np.mean(run.losses[-10:]) < 0.85 * np.mean(run.losses[:10])
     model, record = load_reward_model(run.checkpoint)
     assert model.config.latent_tokens == L and record["preset"] == "tiny" and record["steps"] == 60
-    assert record["vocabulary"] == {"hash": vocabulary_hash(vocabulary), "size": V}
+    assert record["vocabulary"] == {"hash": vocabulary_hash(vocabulary), "size": V, "poses": 8}
     assert record["world_model"]["preset"] == "tiny" and len(record["world_model"]["sha256"]) == 16
 
 
