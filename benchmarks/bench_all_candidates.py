@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from bench_labels import arc_vocabulary  # the same analytic lattice
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS",
@@ -32,20 +33,6 @@ BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"
 #: The issue's bounds: peak RSS per worker at V = 8192, and its spread between a small and a large run.
 MAX_RSS_MIB = 2048.0
 MAX_RSS_SPREAD = 0.10
-
-
-def arc_vocabulary(num_poses: int = 8, num_speeds: int = 32, num_curvatures: int = 256) -> np.ndarray:
-    """Constant-speed, constant-curvature arcs ``[S * C, num_poses, 3]`` ending at 4 s (0.5 s steps for 8 poses,
-    0.1 s for 40): speeds 0.5..20 m/s, |curvature| <= 0.04 /m (``bench_labels.py``'s lattice)."""
-    t = np.arange(1, num_poses + 1) * (4.0 / num_poses)
-    speed, curvature = np.meshgrid(np.linspace(0.5, 20.0, num_speeds), np.linspace(-0.04, 0.04, num_curvatures))
-    s = speed.reshape(-1, 1) * t
-    kappa = curvature.reshape(-1, 1)
-    safe = np.where(np.abs(kappa) < 1e-9, 1e-9, kappa)
-    heading = kappa * s
-    x = np.where(np.abs(kappa) < 1e-9, s, np.sin(heading) / safe)
-    y = np.where(np.abs(kappa) < 1e-9, 0.0, (1.0 - np.cos(heading)) / safe)
-    return np.stack([x, y, heading], axis=-1)
 
 
 @dataclass(frozen=True)

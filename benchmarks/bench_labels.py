@@ -49,9 +49,10 @@ BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"
 WROTE_LINE = re.compile(r"^labels: wrote (\d+) scenes", re.M)
 
 
-def arc_vocabulary(num_speeds: int = 32, num_curvatures: int = 256) -> np.ndarray:
-    """Constant-speed, constant-curvature arcs ``[S * C, 8, 3]`` at 0.5 s: speeds 0.5..20 m/s, |curvature| <= 0.04 /m."""
-    t = np.arange(1, 9) * 0.5
+def arc_vocabulary(num_poses: int = 8, num_speeds: int = 32, num_curvatures: int = 256) -> np.ndarray:
+    """Constant-speed, constant-curvature arcs ``[S * C, num_poses, 3]`` ending at 4 s (0.5 s steps for 8 poses,
+    0.1 s for 40): speeds 0.5..20 m/s, |curvature| <= 0.04 /m."""
+    t = np.arange(1, num_poses + 1) * (4.0 / num_poses)
     speed, curvature = np.meshgrid(np.linspace(0.5, 20.0, num_speeds), np.linspace(-0.04, 0.04, num_curvatures))
     s = speed.reshape(-1, 1) * t
     kappa = curvature.reshape(-1, 1)

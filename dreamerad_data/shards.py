@@ -513,6 +513,28 @@ def schema_difference(actual: pa.Schema, expected: pa.Schema) -> str | None:
     return None
 
 
+def _verify_shard(where: str, handle: Any, entry: ShardEntry, check_hash: bool, schema: pa.Schema | None) -> None:
+    """One listed shard, open at ``handle``: its sha256 (when ``check_hash``), row count and schema; ShardError
+    naming ``where``."""
+    if check_hash:
+        digest = hashlib.sha256()
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+        if digest.hexdigest() != entry.sha256:
+            raise ShardError(f"{where}: sha256 differs from the manifest (file changed or corrupt)")
+        handle.seek(0)
+    try:
+        parquet = pq.ParquetFile(handle)
+        rows, actual = parquet.metadata.num_rows, parquet.schema_arrow
+    except Exception as exc:  # pyarrow raises several types for corrupt files
+        raise ShardError(f"{where}: not a readable Parquet file ({exc})") from None
+    if rows != entry.rows:
+        raise ShardError(f"{where}: {rows} rows, the manifest says {entry.rows}")
+    difference = None if schema is None else schema_difference(actual, schema)
+    if difference is not None:
+        raise ShardError(f"{where}: {difference}")
+
+
 def verify_shards(
     directory: str | Path, manifest: Manifest, *, check_hash: bool = True, schema: pa.Schema | None = None
 ) -> None:
@@ -524,18 +546,8 @@ def verify_shards(
         path = directory / entry.file
         if not path.is_file():
             raise ShardError(f"{path}: listed in the manifest but missing")
-        if check_hash and sha256_file(path) != entry.sha256:
-            raise ShardError(f"{path}: sha256 differs from the manifest (file changed or corrupt)")
-        try:
-            parquet = pq.ParquetFile(path)
-            rows, actual = parquet.metadata.num_rows, parquet.schema_arrow
-        except Exception as exc:  # pyarrow raises several types for corrupt files
-            raise ShardError(f"{path}: not a readable Parquet file ({exc})") from None
-        if rows != entry.rows:
-            raise ShardError(f"{path}: {rows} rows, the manifest says {entry.rows}")
-        difference = None if schema is None else schema_difference(actual, schema)
-        if difference is not None:
-            raise ShardError(f"{path}: {difference}")
+        with open(path, "rb") as handle:
+            _verify_shard(str(path), handle, entry, check_hash, schema)
     extra = sorted(p.name for p in directory.glob("part-*.parquet") if p.name not in listed)
     if extra and manifest.complete:
         raise ShardError(f"{directory / extra[0]}: shard file not listed in the manifest")
@@ -593,22 +605,7 @@ def _open_url_shards(url: str, *, kind: str, schema: pa.Schema | ExpectedSchema,
         if not fs.exists(f"{root}/{entry.file}"):
             raise ShardError(f"{where}: listed in the manifest but missing")
         with fs.open(f"{root}/{entry.file}", "rb") as handle:
-            if check_hash:
-                digest = hashlib.sha256()
-                for block in iter(lambda: handle.read(1 << 20), b""):
-                    digest.update(block)
-                if digest.hexdigest() != entry.sha256:
-                    raise ShardError(f"{where}: sha256 differs from the manifest (file changed or corrupt)")
-            try:
-                parquet = pq.ParquetFile(handle)
-                rows, actual = parquet.metadata.num_rows, parquet.schema_arrow
-            except Exception as exc:  # pyarrow raises several types for corrupt files
-                raise ShardError(f"{where}: not a readable Parquet file ({exc})") from None
-        if rows != entry.rows:
-            raise ShardError(f"{where}: {rows} rows, the manifest says {entry.rows}")
-        difference = schema_difference(actual, expected)
-        if difference is not None:
-            raise ShardError(f"{where}: {difference}")
+            _verify_shard(where, handle, entry, check_hash, expected)
     return manifest
 
 
