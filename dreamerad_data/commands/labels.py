@@ -71,7 +71,7 @@ def load_candidates(path: str | Path) -> dict[str, np.ndarray]:
 
 
 @click.command("labels")
-@click.option("--scenes", type=click.Path(path_type=Path), required=True, help="Scene shard directory.")
+@click.option("--scenes", required=True, help="Scene shard directory (a path or an fsspec URL every worker reaches).")
 @click.option("--vocab", type=click.Path(path_type=Path), required=True,
               help="Vocabulary .npy [V, 8, 3] at 0.5 s, or GTRS [V, 40, 3] (scored at 0.1 s).")
 @click.option("--out", required=True, help="Output label directory (a path or an fsspec URL).")
@@ -96,7 +96,7 @@ def load_candidates(path: str | Path) -> dict[str, np.ndarray]:
 @click.option("--row-group-scenes", type=int, default=DEFAULT_ROW_GROUP_SCENES, show_default=True,
               help="Scenes per Parquet row group (the reader's shuffling unit).")
 def labels(
-    scenes: Path, vocab: Path, out: str, workers: int, backend: str, resume: bool, overwrite: bool, k: int | None,
+    scenes: str, vocab: Path, out: str, workers: int, backend: str, resume: bool, overwrite: bool, k: int | None,
     max_dx_m: float | None, max_dy_m: float | None, max_dheading_deg: float | None, all_candidates: bool,
     candidates: Path | None, human_filter: bool, shard_size: int, row_group_scenes: int, ray_address: str | None,
 ) -> None:

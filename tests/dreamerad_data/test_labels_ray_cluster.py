@@ -106,9 +106,11 @@ def test_a_job_on_a_two_node_cluster_writes_the_bytes_of_the_local_backend(clust
     local = subprocess.run([sys.executable, "-m", "dreamerad", *common, "--out", str(tmp_path / "local"),
                             "--workers", "0"], capture_output=True, text=True, cwd=REPO_ROOT, env=env, timeout=120)
     assert local.returncode == 0, local.stderr
-    remote = subprocess.run([sys.executable, "-m", "dreamerad", *common, "--out", str(tmp_path / "ray"), "--backend",
-                             "ray", "--ray-address", cluster, "--workers", "2"], capture_output=True, text=True,
-                            cwd=REPO_ROOT, env=env, timeout=180)
+    # the cluster's nodes share the inputs and the output as a file:// directory
+    shared = ["labels", "--scenes", f"file://{tmp_path / 'scenes'}", *common[3:]]
+    remote = subprocess.run([sys.executable, "-m", "dreamerad", *shared, "--out", f"file://{tmp_path / 'ray'}",
+                             "--backend", "ray", "--ray-address", cluster, "--workers", "2"], capture_output=True,
+                            text=True, cwd=REPO_ROOT, env=env, timeout=180)
     assert remote.returncode == 0, remote.stderr
     expected, got = read_manifest(tmp_path / "local"), read_manifest(tmp_path / "ray")
     assert got.complete and len(got.shards) == 4 and got.config == expected.config
