@@ -44,7 +44,7 @@ GROUPS: dict[str, GroupRef] = {
         needs=("torch",),
     ),
     "import": GroupRef(
-        "dreamerad_data.commands.importers", "import_group", "Import NavSim metric caches or MCAP files as scene shards."
+        "dreamerad_data.commands.importers", "import_group", "Import NavSim logs + nuPlan maps, NavSim metric caches or MCAP files as scene shards."
     ),
     "render": GroupRef("dreamerad_data.commands.render", "render", "Draw a scene as a bird's-eye view PNG or GIF (extra viz)."),
     "export": GroupRef("dreamerad_data.commands.export", "export", "Export scenes to MCAP (extra viz), or labels as GTRS score pickles."),

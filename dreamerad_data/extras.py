@@ -13,6 +13,7 @@ import importlib.util
 OPTIONAL_PACKAGES: dict[str, str | None] = {
     "torch": "models",
     "ray": "ray",
+    "pyproj": "maps",
     "matplotlib": "viz",
     "foxglove_schemas_protobuf": "viz",
     "mcap_protobuf": "viz",

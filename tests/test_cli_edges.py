@@ -109,3 +109,13 @@ def test_render_without_matplotlib_is_one_line_before_any_output(inputs, tmp_pat
     assert done.returncode == 2, done.stderr
     assert done.stderr == "error: drawing needs the optional package 'matplotlib': pip install 'dreamerad[viz]'\n"
     assert not out.exists()
+
+
+def test_navsim_logs_import_without_pyproj_is_one_line_before_any_output(tmp_path):
+    out = tmp_path / "scenes"
+    args = ["import", "navsim-logs", "--logs", str(tmp_path), "--maps", str(tmp_path), "--split", "test", "--out",
+            str(out)]
+    done = _run(_main_without("pyproj", args), tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr == "error: import navsim-logs needs the optional package 'pyproj': pip install 'dreamerad[maps]'\n"
+    assert not out.exists()

@@ -1,17 +1,21 @@
 """``dreamerad import``: bring other tools' data in as scene shards.
 
-``import_navsim_cache`` is the plain typed function; the click command below is a thin wrapper that prints.
+``import_navsim_cache`` and ``import_navsim_logs`` are the plain typed functions; the click commands below are thin
+wrappers that print.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import click
 from tqdm import tqdm
 
+from dreamerad_data.extras import require
 from dreamerad_data.importers.navsim import (
     CHANGED_SINCE_INTERRUPTED,
     IMPORTER,
@@ -25,10 +29,14 @@ from dreamerad_data.importers.navsim import (
     read_cache_index,
     resume_point,
 )
+from dreamerad_data.importers.navsim_builder import IMPORTER as LOGS_IMPORTER
+from dreamerad_data.importers.navsim_builder import BadScene, LogUnit, LogUnitSettings, build_unit, map_identity
+from dreamerad_data.maps import DEFAULT_MAP_VERSION
 from dreamerad_data.parallel import BACKENDS, check_backend, ordered_map
 from dreamerad_data.scene import SPLITS, Scene
 from dreamerad_data.scene_shards import SCENE_SHARD_KIND, scene_writer
 from dreamerad_data.shards import ShardError, ShardWriter, prepare_output_directory, read_shard
+from eval.pdm.closed import DEFAULT_CLOSED_CONFIG
 
 #: Rows per shard unless told otherwise.
 DEFAULT_SHARD_SIZE = 500
@@ -42,7 +50,7 @@ class ImportResult:
     out: Path
     scenes_written: int
     shards: int
-    bad: tuple[BadEntry, ...]
+    bad: tuple[BadEntry | BadScene, ...]
     resumed_rows: int = 0
 
 
@@ -151,12 +159,114 @@ def _written_before(item: Scene | BadEntry, entry: CacheEntry, kept: frozenset[s
     return isinstance(item, Scene)
 
 
+def import_navsim_logs(
+    logs: str | Path,
+    maps: str | Path,
+    out: str | Path,
+    split: str,
+    shard_size: int = DEFAULT_SHARD_SIZE,
+    skip_bad: bool = False,
+    overwrite: bool = False,
+    progress: bool = True,
+    resume: bool = False,
+    workers: int = 0,
+    backend: str = "local",
+    map_version: str = DEFAULT_MAP_VERSION,
+) -> ImportResult:
+    """Build every scene of the NavSim logs ``logs/*.pkl`` (file-name order) from the logs and the nuPlan maps
+    under ``maps``, as NavSim's metric caching does (``dreamerad_data.importers.navsim_builder``), into scene
+    shards under ``out``.
+
+    A log is the unit of work (``build_unit``: read, cut, map neighbourhood, PDM-Closed on its scenes in
+    batches), run in this process (``workers`` 0) or on ``workers`` processes / Ray; each process reads and indexes
+    a map once. Logs come back in order, so the shards are the same bytes whatever ``workers`` and ``backend``.
+    Without ``skip_bad`` the first bad log or scene raises ``LogError``; with it each is listed in the result.
+    ``resume`` continues an interrupted import: the log holding the last written scene is built again and its
+    scenes already written are dropped; with ``skip_bad`` the logs before it are read again for their report lines.
+    """
+    if split not in SPLITS:
+        raise ValueError(f"--split must be one of {', '.join(SPLITS)}, got {split!r}")
+    check_backend(backend, workers)
+    require("pyproj", "import navsim-logs")  # the maps are re-projected with it (extra 'maps')
+    logs, maps = Path(logs), Path(maps)
+    if not logs.is_dir():
+        raise ValueError(f"--logs {logs}: not a folder")
+    files = sorted(p for p in logs.glob("*.pkl") if p.is_file())
+    if not files:
+        raise ValueError(f"--logs {logs}: no NavSim logs (*.pkl) in it")
+    maps_identity = map_identity(maps, map_version)
+    directory = prepare_output_directory(
+        out, kind=SCENE_SHARD_KIND, resume=resume, overwrite=overwrite, inputs=[logs, maps]
+    )
+    settings = LogUnitSettings(maps, map_version, split, skip_bad)
+    config: dict[str, Any] = {
+        "importer": LOGS_IMPORTER,
+        "logs": logs.name,
+        "log_files": [p.name for p in files],
+        "maps": maps.name,
+        **maps_identity,
+        "split": split,
+        "shard_size": shard_size,
+        "skip_bad": skip_bad,
+        "closed_config": dataclasses.asdict(DEFAULT_CLOSED_CONFIG),
+    }
+    written = 0
+    bad: list[BadEntry | BadScene] = []
+    with scene_writer(
+        directory, config, shard_size, resume=resume, overwrite=overwrite, inputs=[logs, maps]
+    ) as writer:
+        resumed = writer.rows_done
+        units = _log_units(writer, files, skip_bad)
+        results = ordered_map(build_unit, units, workers=workers, backend=backend, shared=settings)
+        with closing(results), tqdm(
+            total=len(files), initial=len(files) - sum(not u.check for u in units), desc="import navsim-logs",
+            unit="log", disable=not progress, mininterval=0.5,
+        ) as bar:  # fmt: skip
+            for items, unit in zip(results, units, strict=True):
+                bad.extend(item for item in items if isinstance(item, BadScene))
+                if unit.check:
+                    continue
+                scenes = [item for item in items if isinstance(item, Scene)]
+                if [s.token for s in scenes[: len(unit.written)]] != list(unit.written):
+                    raise ShardError(f"{directory}: --resume: log {unit.path.name} changed since the interrupted "
+                                     "import (its scenes differ from the written ones); use --overwrite")  # fmt: skip
+                for scene in scenes[len(unit.written) :]:
+                    writer.write(scene)
+                    written += 1
+                bar.set_postfix_str(unit.path.stem, refresh=False)
+                bar.update(1)
+    return ImportResult(directory, written, len(writer.manifest.shards), tuple(bad), resumed)
+
+
+def _log_units(writer: ShardWriter[Scene], files: list[Path], skip_bad: bool) -> list[LogUnit]:
+    """The units of work: every log, or after an interrupted run the log of the last written scene (with the tokens
+    written of it) and the logs after it, preceded with ``skip_bad`` by the logs before it to check again."""
+    rows: list[tuple[str, str]] = []
+    for entry in writer.manifest.shards:
+        table = read_shard(writer.directory / entry.file, ["log_name", "token"])
+        rows += zip(table.column("log_name").to_pylist(), table.column("token").to_pylist())
+    if not rows:
+        return [LogUnit(path) for path in files]
+    position = {path.stem: k for k, path in enumerate(files)}
+    order = [position.get(log_name, -1) for log_name, _ in rows]
+    if min(order) < 0 or order != sorted(order):
+        raise ShardError(
+            f"{writer.directory}: --resume: the written scenes do not follow these logs; use --overwrite"
+        )
+    by_log: dict[int, list[str]] = {}
+    for k, (_, token) in zip(order, rows):
+        by_log.setdefault(k, []).append(token)
+    last = order[-1]
+    checks = [LogUnit(files[k], tuple(by_log.get(k, ())), check=True) for k in range(last)] if skip_bad else []
+    return checks + [LogUnit(files[last], tuple(by_log[last]))] + [LogUnit(p) for p in files[last + 1 :]]
+
+
 # ---------------------------------------------------------------- click wrappers
 
 
 @click.group("import")
 def import_group() -> None:
-    """Import NavSim metric caches as scene shards."""
+    """Import NavSim metric caches, NavSim logs with nuPlan maps, or MCAP files as scene shards."""
 
 
 @import_group.command("navsim-cache")
@@ -187,6 +297,40 @@ def navsim_cache_cli(
     )
     for entry in result.bad:
         click.echo(f"bad: {entry.token or '-'} {entry.path}: {entry.reason}", err=True)
+    total = result.scenes_written + result.resumed_rows
+    resumed = f" ({result.resumed_rows} written before the resume)" if result.resumed_rows else ""
+    click.echo(f"imported {total} scenes ({len(result.bad)} bad) to {result.out}{resumed}")
+
+
+@import_group.command("navsim-logs")
+@click.option("--logs", type=click.Path(path_type=Path), required=True,
+              help="Folder of NavSim logs (navsim_logs/<split>, the *.pkl files NavSim's SceneLoader reads).")
+@click.option("--maps", type=click.Path(path_type=Path), required=True,
+              help="nuPlan map root (NUPLAN_MAPS_ROOT: nuplan-maps-v1.0.json and <location>/<version>/map.gpkg).")
+@click.option("--split", type=click.Choice(SPLITS), required=True, help="Split the scenes belong to.")
+@click.option("--out", type=click.Path(path_type=Path), required=True, help="Output scene shard directory.")
+@click.option(
+    "--shard-size", type=int, default=DEFAULT_SHARD_SIZE, show_default=True, help="Scenes per shard."
+)
+@click.option("--skip-bad", is_flag=True, help="Report bad logs and scenes and build the rest instead of stopping.")
+@click.option("--overwrite", is_flag=True, help="Replace an existing --out.")
+@click.option("--resume", is_flag=True, help="Continue an interrupted import into --out.")
+@click.option(
+    "--workers", type=click.IntRange(min=0), default=0, show_default=True,
+    help="Processes building scenes, one log each at a time (0: this process; with ray, 0: all its CPUs).",
+)  # fmt: skip
+@click.option("--backend", type=click.Choice(BACKENDS), default="local", show_default=True,
+              help="local: a process pool of --workers; ray: the running Ray session, RAY_ADDRESS or a local one.")
+def navsim_logs_cli(
+    logs: Path, maps: Path, split: str, out: Path, shard_size: int, skip_bad: bool, overwrite: bool, resume: bool,
+    workers: int, backend: str,
+) -> None:
+    """Build scenes from NavSim logs and nuPlan maps as NavSim's metric caching does (no nuplan / navsim needed)."""
+    result = import_navsim_logs(
+        logs, maps, out, split, shard_size, skip_bad, overwrite, resume=resume, workers=workers, backend=backend
+    )
+    for entry in result.bad:
+        click.echo(f"bad: {entry.reason}", err=True)
     total = result.scenes_written + result.resumed_rows
     resumed = f" ({result.resumed_rows} written before the resume)" if result.resumed_rows else ""
     click.echo(f"imported {total} scenes ({len(result.bad)} bad) to {result.out}{resumed}")

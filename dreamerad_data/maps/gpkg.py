@@ -30,6 +30,8 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
+from dreamerad_data.extras import require
+
 IntArray = npt.NDArray[np.int64]
 ObjectArray = npt.NDArray[np.object_]
 
@@ -76,10 +78,8 @@ def geometries_from_blobs(blobs: Sequence[bytes | None]) -> ObjectArray:
 
 def reproject(geometries: ObjectArray, source_crs: str, target_crs: str) -> ObjectArray:
     """[N] geometries from ``source_crs`` to ``target_crs`` (pyproj, ``always_xy``: x = lon / easting)."""
-    try:
-        from pyproj import Transformer
-    except ImportError:
-        raise ImportError("re-projecting nuPlan maps needs pyproj: pip install 'dreamerad[maps]'") from None
+    require("pyproj", "re-projecting nuPlan maps")
+    from pyproj import Transformer
 
     if len(geometries) == 0 or source_crs == target_crs:
         return geometries

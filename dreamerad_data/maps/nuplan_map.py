@@ -12,6 +12,7 @@ baseline paths, ``V`` baseline vertices, ``S`` stop lines.
 from __future__ import annotations
 
 import json
+import math
 import threading
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -431,7 +432,9 @@ def _pick(values: np.ndarray, take: IntArray, empty: object) -> np.ndarray:
 def _discrete_paths(linestrings: ObjectArray) -> tuple[FloatArray, IntArray]:
     """[P] LineStrings -> ([V, 3] (x, y, heading), [P+1] offsets) (nuPlan ``compute_linestring_heading``).
 
-    heading = atan2 of the step to the next vertex; the last vertex repeats the heading before it.
+    heading = atan2 of the step to the next vertex; the last vertex repeats the heading before it. Each atan2 is
+    the C library's (``math.atan2``), as numpy 1.23 (NavSim's pin) computed it element by element; numpy 2's
+    vectorised ``arctan2`` differs from it in the last bit for some steps (8 % of the fixture maps' steps).
     """
     coords, owner = shapely.get_coordinates(linestrings, return_index=True)
     counts = (
@@ -441,7 +444,7 @@ def _discrete_paths(linestrings: ObjectArray) -> tuple[FloatArray, IntArray]:
     heading = np.zeros(coords.shape[0], dtype=np.float64)
     if coords.shape[0] > 1:
         step = np.diff(coords, axis=0)
-        heading[:-1] = np.arctan2(step[:, 1], step[:, 0])
+        heading[:-1] = [math.atan2(dy, dx) for dx, dy in step.tolist()]
     last = offsets[1:][counts >= 2] - 1
     heading[last] = heading[last - 1]
     heading[offsets[:-1][counts == 1]] = 0.0
