@@ -243,6 +243,17 @@ def test_two_workers_write_the_same_bytes_as_one_process(built_dir, tmp_path):
     assert result.scenes_written == 81 and _files(out) == _files(built_dir)
 
 
+def test_ray_writes_the_same_bytes_as_one_process(built_dir, tmp_path):
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, object_store_memory=int(2e8), include_dashboard=False, log_to_driver=False)
+    try:
+        out = tmp_path / "ray"
+        result = import_navsim_logs(LOGS, MAPS, out, "test", shard_size=30, progress=False, workers=2, backend="ray")
+    finally:
+        ray.shutdown()
+    assert result.scenes_written == 81 and _files(out) == _files(built_dir)
+
+
 def _copy_logs(into: Path) -> Path:
     logs = into / "navsim_logs" / LOGS.name  # the same folder names: the manifests match the fixture's
     shutil.copytree(LOGS, logs)
