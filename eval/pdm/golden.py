@@ -169,8 +169,18 @@ def record_to_inputs(record: dict[str, Any]) -> SceneInputs:
 
 
 def proposal_poses(record: dict[str, Any]) -> FloatArray:
-    """All proposals' ego-frame poses of a record: [P, N, 3] float64 (N = 8 at 0.5 s, or 40 at 0.1 s)."""
-    return np.array([p["poses"] for p in record["proposals"]], dtype=np.float64).reshape(len(record["proposals"]), -1, 3)
+    """All proposals' ego-frame poses of a record: [P, N, 3] float64, N poses covering 4 s at the record's interval
+    (8 at 0.5 s, 40 at 0.1 s); ValueError naming the record and the proposal for any other shape (never reshaped)."""
+    interval = proposal_interval_s(record)
+    expected = (int(round(4.0 / interval)), 3)
+    poses = []
+    for i, proposal in enumerate(record["proposals"]):
+        array = np.asarray(proposal["poses"], dtype=np.float64)
+        if array.shape != expected:
+            raise ValueError(f"{record.get('scene_id')}: proposal {i}: poses of shape {array.shape}, expected "
+                             f"{expected} at {interval} s")
+        poses.append(array)
+    return np.stack(poses)
 
 
 def proposal_interval_s(record: dict[str, Any]) -> float:

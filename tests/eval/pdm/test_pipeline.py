@@ -219,6 +219,17 @@ def test_the_human_filter_scores_the_human_future_at_0_5_s_whatever_the_proposal
     np.testing.assert_array_equal(at_8.filter_changed.any(axis=-1), at_40.filter_changed.any(axis=-1))
 
 
+@pytest.mark.parametrize("count", [7, 40])
+def test_golden_proposals_of_an_unexpected_shape_are_an_error_naming_record_and_proposal(records, count):
+    """8 poses at 0.5 s or 40 at 0.1 s: anything else is refused, never reshaped into other proposals."""
+    rec = dict(records[0])
+    proposals = [dict(p) for p in rec["proposals"]]
+    proposals[1]["poses"] = [[float(i), 0.0, 0.0] for i in range(count)]  # 40 poses declared at 0.5 s: wrong too
+    rec["proposals"] = proposals
+    with pytest.raises(ValueError, match=rf"{rec['scene_id']}: proposal 1: poses of shape \({count}, 3\), expected \(8, 3\)"):
+        proposal_poses(rec)
+
+
 def test_golden_command_fails_and_names_a_tampered_value(records, tmp_path):
     import gzip
     import json
