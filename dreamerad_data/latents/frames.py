@@ -3,16 +3,19 @@
 History poses come from the logged past (nearest state in time, clamped to the earliest one); future poses from
 the human future, or for a vocabulary candidate from its LQR + bicycle simulated states (``eval.pdm.simulate``, the
 states its labels score) taken every 0.5 s. Rasters show the map from each frame's pose; agents are drawn at the
-matching scoring frame for the future and at t = 0 for the history (scoring frames start at the planning frame).
+matching scoring frame for frames 0..8 and from the past detections (``SceneInputs.past_agents``) at the history
+frames' own times (see ``frame_rasters``).
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
 from dreamerad_data.latents.schema import FRAME_INTERVAL_S, FRAMES, HISTORY_FRAMES
 from dreamerad_data.render.raster import RasterConfig, UInt8Array, rasterize_bev
-from eval.pdm.inputs import FloatArray, SceneInputs
+from eval.pdm.inputs import AgentTracks, FloatArray, SceneInputs
 from eval.pdm.simulate import simulate
 
 #: Scoring frames (0.1 s) per latent frame (0.5 s).
@@ -57,11 +60,45 @@ def frame_actions(poses: FloatArray) -> FloatArray:
     return actions
 
 
+def agents_at(tracks: AgentTracks, time_us: int) -> AgentTracks:
+    """The one frame of ``tracks`` nearest in time to ``time_us`` (ties: the earlier) -> ``AgentTracks`` with
+    ``T = 1``; agents not valid at that frame stay listed but invalid, so they are not drawn."""
+    if tracks.time_us.shape[0] == 0:
+        raise ValueError("agents_at: the tracks have no frames")
+    k = int(np.argmin(np.abs(tracks.time_us - int(time_us))))
+    return AgentTracks(tracks.tokens, tracks.types, tracks.time_us[k : k + 1], tracks.states[:, k : k + 1],
+                       tracks.valid[:, k : k + 1])
+
+
+def has_past_agents(inputs: SceneInputs) -> bool:
+    """Whether the scene carries past detections: at least one object and one frame before the planning frame."""
+    past = inputs.past_agents
+    return past.num_agents > 0 and bool((past.time_us < inputs.time_us).any())
+
+
+def history_agent_inputs(inputs: SceneInputs, frame: int) -> SceneInputs:
+    """``inputs`` whose scoring frame 0 holds the agents of history ``frame`` (< 0): the past detections' frame
+    nearest to ``t0 + frame * 0.5 s``."""
+    target = inputs.time_us + int(round(frame * FRAME_INTERVAL_S * 1e6))
+    return dataclasses.replace(inputs, agents=agents_at(inputs.past_agents, target))
+
+
 def frame_rasters(inputs: SceneInputs, poses: FloatArray, config: RasterConfig) -> UInt8Array:
-    """BEV rasters ``[12, 6, H, W]`` uint8 of frames -3..8 from ``poses [12, 3]``."""
-    return np.stack(
-        [rasterize_bev(inputs, poses[i], max(f, 0) * _SCORING_FRAMES_PER_FRAME, config) for i, f in enumerate(FRAMES)]
-    )
+    """BEV rasters ``[12, 6, H, W]`` uint8 of frames -3..8 from ``poses [12, 3]``.
+
+    Frames 0..8 draw the agents at their scoring frame (0, 5, ..., 40). History frames -3..-1 draw them from the
+    past detections frame nearest to the history frame's time (an object not detected there is not drawn); a scene
+    without past detections (``has_past_agents`` false: none stored, as in the golden scenes) draws them at t = 0.
+    Everything else of a history frame (map, traffic lights) is as at t = 0.
+    """
+    past = has_past_agents(inputs)
+    out = []
+    for i, f in enumerate(FRAMES):
+        if f < 0 and past:
+            out.append(rasterize_bev(history_agent_inputs(inputs, f), poses[i], 0, config))
+        else:
+            out.append(rasterize_bev(inputs, poses[i], max(f, 0) * _SCORING_FRAMES_PER_FRAME, config))
+    return np.stack(out)
 
 
 def poses_to_frame_actions(history_actions: FloatArray, future_poses: FloatArray) -> FloatArray:
