@@ -41,20 +41,23 @@ def _node(args: list[str], log: Path) -> subprocess.Popen:
                             stderr=subprocess.STDOUT, start_new_session=True, env={**os.environ, "RAY_ADDRESS": ""})
 
 
-def _stop(node: subprocess.Popen) -> None:
-    """SIGTERM the node's process group (``ray start --block`` stops its processes), SIGKILL what is left."""
-    for sig, wait_s in ((signal.SIGTERM, 15), (signal.SIGKILL, 5)):
+def _stop(nodes: list[subprocess.Popen]) -> None:
+    """SIGTERM each node's process group (``ray start --block`` stops its processes), SIGKILL what is left after
+    5 s; only the groups started here are signalled."""
+    def alive(node: subprocess.Popen) -> bool:
+        node.poll()  # reap the group leader, else its zombie keeps the group alive
         try:
-            os.killpg(node.pid, sig)
+            os.killpg(node.pid, 0)
         except ProcessLookupError:
-            return
+            return False
+        return True
+
+    for sig, wait_s in ((signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+        for node in nodes:
+            if alive(node):
+                os.killpg(node.pid, sig)
         deadline = time.monotonic() + wait_s
-        while time.monotonic() < deadline:
-            node.poll()  # reap the group leader, else its zombie keeps the group alive
-            try:
-                os.killpg(node.pid, 0)
-            except ProcessLookupError:
-                return
+        while any(alive(node) for node in nodes) and time.monotonic() < deadline:
             time.sleep(0.2)
 
 
@@ -92,8 +95,7 @@ def cluster(tmp_path_factory):
         _wait_for_nodes(address, 2, 45, nodes, root / "worker.log")
         yield address
     finally:
-        for node in reversed(nodes):
-            _stop(node)
+        _stop(nodes)
         shutil.rmtree(temp_dir, ignore_errors=True)
 
 
