@@ -7,6 +7,8 @@ wrappers that print.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+from collections.abc import Sequence
 from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +32,14 @@ from dreamerad_data.importers.navsim import (
     resume_point,
 )
 from dreamerad_data.importers.navsim_builder import IMPORTER as LOGS_IMPORTER
-from dreamerad_data.importers.navsim_builder import BadScene, LogUnit, LogUnitSettings, build_unit, map_identity
+from dreamerad_data.importers.navsim_builder import (
+    BadScene,
+    LogUnit,
+    LogUnitSettings,
+    build_unit,
+    map_identity,
+    window_tokens,
+)
 from dreamerad_data.maps import DEFAULT_MAP_VERSION
 from dreamerad_data.parallel import BACKENDS, check_backend, ordered_map
 from dreamerad_data.scene import SPLITS, Scene
@@ -159,6 +168,66 @@ def _written_before(item: Scene | BadEntry, entry: CacheEntry, kept: frozenset[s
     return isinstance(item, Scene)
 
 
+@dataclass(frozen=True)
+class LogsImportResult(ImportResult):
+    """An ``import navsim-logs`` result; with a scene filter, how many of its log names are no log of ``--logs``
+    and how many of its tokens are no scene written or reported bad (absent, without route, past ``max_scenes``).
+    """
+
+    log_names_not_found: int = 0
+    tokens_not_found: int = 0
+
+
+#: Suffixes of a NavSim scene-filter YAML (``train_test_split/scene_filter/*.yaml``); any other file is text.
+FILTER_YAML_SUFFIXES = (".yaml", ".yml")
+
+
+def read_name_list(path: str | Path, key: str, flag: str) -> list[str]:
+    """The names of ``path``: a NavSim scene-filter YAML's ``key`` list (``log_names`` / ``tokens``) or a text
+    file, one name a line (blank lines and ``#`` comments skipped). ``ValueError`` naming ``flag``."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ValueError(f"{flag} {path}: {exc.strerror or exc}") from None
+    if path.suffix.lower() not in FILTER_YAML_SUFFIXES:
+        names = [line.split("#", 1)[0].strip() for line in text.splitlines()]
+        return [name for name in names if name]
+    try:
+        import yaml
+    except ImportError:
+        raise ValueError(f"{flag} {path}: reading a scene-filter YAML needs PyYAML (pip install pyyaml); "
+                         "or give a text file, one name a line") from None  # fmt: skip
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{flag} {path}: not YAML ({str(exc).splitlines()[0]})") from None
+    names = data.get(key) if isinstance(data, dict) else None
+    if not isinstance(names, list) or not all(isinstance(n, (str, int)) for n in names):
+        raise ValueError(f"{flag} {path}: no {key}: list of names in it")
+    return [str(n) for n in names]
+
+
+def _name_list_identity(names: Sequence[str]) -> dict[str, object]:
+    """A filter list in a manifest: its distinct names' count and the sha256 of them sorted, one a line."""
+    distinct = sorted(set(names))
+    return {"count": len(distinct), "sha256": hashlib.sha256("\n".join(distinct).encode()).hexdigest()}
+
+
+def _max_scenes_files(
+    files: list[Path], tokens: frozenset[str] | None, max_scenes: int
+) -> tuple[list[Path], int | None]:
+    """The logs ``filter_scenes`` reads before it has ``max_scenes`` scenes (it counts the windows the token filter
+    keeps, log after log) and how many of the last one's it takes (None: all). An unreadable log counts none."""
+    taken = 0
+    for k, path in enumerate(files):
+        count = len(window_tokens(path, tokens) or [])
+        if taken + count >= max_scenes:
+            return files[: k + 1], max_scenes - taken
+        taken += count
+    return files, None
+
+
 def import_navsim_logs(
     logs: str | Path,
     maps: str | Path,
@@ -172,10 +241,18 @@ def import_navsim_logs(
     workers: int = 0,
     backend: str = "local",
     map_version: str = DEFAULT_MAP_VERSION,
-) -> ImportResult:
+    log_names: Sequence[str] | None = None,
+    tokens: Sequence[str] | None = None,
+    max_scenes: int | None = None,
+) -> LogsImportResult:
     """Build every scene of the NavSim logs ``logs/*.pkl`` (file-name order) from the logs and the nuPlan maps
     under ``maps``, as NavSim's metric caching does (``dreamerad_data.importers.navsim_builder``), into scene
     shards under ``out``.
+
+    ``log_names``, ``tokens``, ``max_scenes`` are NavSim's ``SceneFilter`` fields, applied as ``filter_scenes``
+    does: only the logs named, of their windows (after ``has_route``) those whose current frame is a token, and
+    the first ``max_scenes`` of those in log order (counted before building: a bad scene counts). They are recorded
+    in the manifest config, so ``resume`` with another filter is refused.
 
     A log is the unit of work (``build_unit``: read, cut, map neighbourhood, PDM-Closed on its scenes in
     batches), run in this process (``workers`` 0) or on ``workers`` processes / Ray; each process reads and indexes
@@ -194,11 +271,31 @@ def import_navsim_logs(
     files = sorted(p for p in logs.glob("*.pkl") if p.is_file())
     if not files:
         raise ValueError(f"--logs {logs}: no NavSim logs (*.pkl) in it")
+    if max_scenes is not None and max_scenes < 1:
+        raise ValueError(f"--max-scenes must be at least 1, got {max_scenes}")
+    scene_filter: dict[str, object] = {}
+    log_names_not_found = 0
+    if log_names is not None:
+        wanted = set(log_names)
+        log_names_not_found = len(wanted - {p.stem for p in files})
+        files = [p for p in files if p.stem in wanted]
+        if not files:
+            raise ValueError(f"--log-names: none of its {len(wanted)} log names is a log in --logs {logs}")
+        scene_filter["log_names"] = _name_list_identity(log_names)
+    token_set = frozenset(tokens) if tokens is not None else None
+    if tokens is not None:
+        scene_filter["tokens"] = _name_list_identity(tokens)
+    limits: dict[Path, int] = {}
+    if max_scenes is not None:
+        scene_filter["max_scenes"] = max_scenes
+        files, limit = _max_scenes_files(files, token_set, max_scenes)
+        if limit is not None:
+            limits[files[-1]] = limit
     maps_identity = map_identity(maps, map_version)
     directory = prepare_output_directory(
         out, kind=SCENE_SHARD_KIND, resume=resume, overwrite=overwrite, inputs=[logs, maps]
     )
-    settings = LogUnitSettings(maps, map_version, split, skip_bad)
+    settings = LogUnitSettings(maps, map_version, split, skip_bad, token_set)
     config: dict[str, Any] = {
         "importer": LOGS_IMPORTER,
         "logs": logs.name,
@@ -210,13 +307,17 @@ def import_navsim_logs(
         "skip_bad": skip_bad,
         "closed_config": dataclasses.asdict(DEFAULT_CLOSED_CONFIG),
     }
+    if scene_filter:  # absent without a filter, so manifests from before the filter resume as they did
+        config["scene_filter"] = scene_filter
     written = 0
     bad: list[BadEntry | BadScene] = []
+    found: set[str] = set()
     with scene_writer(
         directory, config, shard_size, resume=resume, overwrite=overwrite, inputs=[logs, maps]
     ) as writer:
         resumed = writer.rows_done
-        units = _log_units(writer, files, skip_bad)
+        units = _log_units(writer, files, skip_bad, limits)
+        found.update(token for unit in units for token in unit.written)
         results = ordered_map(build_unit, units, workers=workers, backend=backend, shared=settings)
         with closing(results), tqdm(
             total=len(files), initial=len(files) - sum(not u.check for u in units), desc="import navsim-logs",
@@ -233,20 +334,28 @@ def import_navsim_logs(
                 for scene in scenes[len(unit.written) :]:
                     writer.write(scene)
                     written += 1
+                found.update(s.token for s in scenes)
                 bar.set_postfix_str(unit.path.stem, refresh=False)
                 bar.update(1)
-    return ImportResult(directory, written, len(writer.manifest.shards), tuple(bad), resumed)
+    found.update(item.token for item in bad if isinstance(item, BadScene) and item.token is not None)
+    tokens_not_found = len(token_set - found) if token_set is not None else 0
+    return LogsImportResult(directory, written, len(writer.manifest.shards), tuple(bad), resumed,
+                            log_names_not_found, tokens_not_found)  # fmt: skip
 
 
-def _log_units(writer: ShardWriter[Scene], files: list[Path], skip_bad: bool) -> list[LogUnit]:
+def _log_units(
+    writer: ShardWriter[Scene], files: list[Path], skip_bad: bool, limits: dict[Path, int] | None = None
+) -> list[LogUnit]:
     """The units of work: every log, or after an interrupted run the log of the last written scene (with the tokens
-    written of it) and the logs after it, preceded with ``skip_bad`` by the logs before it to check again."""
+    written of it) and the logs after it, preceded with ``skip_bad`` by the logs before it to check again.
+    ``limits``: the logs of which only the first so many filtered windows are taken (``max_scenes``)."""
+    limits = limits or {}
     rows: list[tuple[str, str]] = []
     for entry in writer.manifest.shards:
         table = read_shard(writer.directory / entry.file, ["log_name", "token"])
         rows += zip(table.column("log_name").to_pylist(), table.column("token").to_pylist())
     if not rows:
-        return [LogUnit(path) for path in files]
+        return [LogUnit(path, limit=limits.get(path)) for path in files]
     position = {path.stem: k for k, path in enumerate(files)}
     order = [position.get(log_name, -1) for log_name, _ in rows]
     if min(order) < 0 or order != sorted(order):
@@ -257,8 +366,11 @@ def _log_units(writer: ShardWriter[Scene], files: list[Path], skip_bad: bool) ->
     for k, (_, token) in zip(order, rows):
         by_log.setdefault(k, []).append(token)
     last = order[-1]
-    checks = [LogUnit(files[k], tuple(by_log.get(k, ())), check=True) for k in range(last)] if skip_bad else []
-    return checks + [LogUnit(files[last], tuple(by_log[last]))] + [LogUnit(p) for p in files[last + 1 :]]
+    checks = [LogUnit(files[k], tuple(by_log.get(k, ())), check=True, limit=limits.get(files[k])) for k in range(last)
+              ] if skip_bad else []  # fmt: skip
+    return checks + [LogUnit(files[last], tuple(by_log[last]), limit=limits.get(files[last]))] + [
+        LogUnit(p, limit=limits.get(p)) for p in files[last + 1 :]
+    ]
 
 
 # ---------------------------------------------------------------- click wrappers
@@ -321,19 +433,34 @@ def navsim_cache_cli(
 )  # fmt: skip
 @click.option("--backend", type=click.Choice(BACKENDS), default="local", show_default=True,
               help="local: a process pool of --workers; ray: the running Ray session, RAY_ADDRESS or a local one.")
+@click.option("--log-names", "log_names_file", type=click.Path(path_type=Path), default=None,
+              help="Only these logs: a text file, one log name a line, or a NavSim scene-filter YAML (log_names:).")
+@click.option("--tokens", "tokens_file", type=click.Path(path_type=Path), default=None,
+              help="Only the scenes whose current frame is one of these tokens: a text file, one token a line, or "
+                   "a NavSim scene-filter YAML (tokens:).")
+@click.option("--max-scenes", type=click.IntRange(min=1), default=None,
+              help="Stop after this many scenes (NavSim's max_scenes: the first filtered windows, in log order).")
 def navsim_logs_cli(
     logs: Path, maps: Path, split: str, out: Path, shard_size: int, skip_bad: bool, overwrite: bool, resume: bool,
-    workers: int, backend: str,
+    workers: int, backend: str, log_names_file: Path | None, tokens_file: Path | None, max_scenes: int | None,
 ) -> None:
     """Build scenes from NavSim logs and nuPlan maps as NavSim's metric caching does (no nuplan / navsim needed)."""
+    log_names = read_name_list(log_names_file, "log_names", "--log-names") if log_names_file else None
+    tokens = read_name_list(tokens_file, "tokens", "--tokens") if tokens_file else None
     result = import_navsim_logs(
-        logs, maps, out, split, shard_size, skip_bad, overwrite, resume=resume, workers=workers, backend=backend
-    )
+        logs, maps, out, split, shard_size, skip_bad, overwrite, resume=resume, workers=workers, backend=backend,
+        log_names=log_names, tokens=tokens, max_scenes=max_scenes,
+    )  # fmt: skip
     for entry in result.bad:
         click.echo(f"bad: {entry.reason}", err=True)
     total = result.scenes_written + result.resumed_rows
     resumed = f" ({result.resumed_rows} written before the resume)" if result.resumed_rows else ""
-    click.echo(f"imported {total} scenes ({len(result.bad)} bad) to {result.out}{resumed}")
+    missing = ""
+    if log_names is not None:
+        missing += f"; {result.log_names_not_found} of {len(set(log_names))} requested logs not found"
+    if tokens is not None:
+        missing += f"; {result.tokens_not_found} of {len(set(tokens))} requested tokens not found"
+    click.echo(f"imported {total} scenes ({len(result.bad)} bad) to {result.out}{resumed}{missing}")
 
 
 def import_mcap(

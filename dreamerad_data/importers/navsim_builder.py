@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import threading
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,6 +41,7 @@ from dreamerad_data.importers.navsim_logs import (
     cut_scenes,
     read_log,
     scene_windows,
+    selected_windows,
 )
 from dreamerad_data.maps import MapError, NuPlanMap, NuPlanMaps, lane_graph, polygons_from_shapely
 from dreamerad_data.prepare import prepare_all
@@ -354,10 +355,14 @@ def build_log(
     split: str = "test",
     skip_bad: bool = False,
     config: ClosedConfig = DEFAULT_CLOSED_CONFIG,
+    tokens: Collection[str] | None = None,
+    limit: int | None = None,
 ) -> list[Scene | BadScene]:
     """Every scene of the log at ``path``, built from it and its map (module docstring), in log order with their
     EC links. The first problem raises ``LogError``; with ``skip_bad`` a bad log is one ``BadScene`` (token None
-    unless the problem is a scene's) and a bad scene takes its place as one."""
+    unless the problem is a scene's) and a bad scene takes its place as one. ``tokens`` / ``limit``: only the
+    windows NavSim's scene filter keeps (``selected_windows``); EC links are among the scenes built, as NavSim
+    pairs only the frames it cached."""
     path = Path(path)
     try:
         log = read_log(path)
@@ -365,6 +370,7 @@ def build_log(
             raise LogError(path.stem, "log_name", f"the frames name log {log.log_name!r}, the file is {path.name}",
                            str(log.tokens[0]))  # fmt: skip
         cut = cut_scenes(log)
+        cut = [cut[k] for k in selected_windows([s.token for s in cut], tokens, limit)]
         if not cut:
             return []
         try:
@@ -403,32 +409,38 @@ def build_log(
 @dataclass(frozen=True)
 class LogUnitSettings:
     """What every unit of one import shares (sent to each worker once): the map root and version, the split,
-    ``skip_bad``."""
+    ``skip_bad``, the scene filter's tokens (None: every window)."""
 
     maps_root: Path
     map_version: str
     split: str
     skip_bad: bool
+    tokens: frozenset[str] | None = None
 
 
 @dataclass(frozen=True)
 class LogUnit:
     """One log to build (``written``: the tokens of it an interrupted run wrote, dropped by the caller), or with
-    ``check`` a log before the resume point, read again for the report lines of its bad scenes."""
+    ``check`` a log before the resume point, read again for the report lines of its bad scenes. ``limit``: only
+    the first ``limit`` windows the token filter keeps (what ``max_scenes`` leaves for this log; None: all)."""
 
     path: Path
     written: tuple[str, ...] = ()
     check: bool = False
+    limit: int | None = None
 
 
-def _window_tokens(path: Path) -> list[str] | None:
-    """The tokens of the scenes the log cuts (its windows only: no scene, map or plan), or None when it cannot be
-    read."""
+def window_tokens(
+    path: Path, tokens: Collection[str] | None = None, limit: int | None = None
+) -> list[str] | None:
+    """The tokens of the scenes the log cuts and the filter keeps (its windows only: no scene, map or plan), or
+    None when it cannot be read."""
     try:
         log = read_log(path)
     except LogError:
         return None
-    return [str(log.tokens[start + NUM_HISTORY_FRAMES - 1]) for start in scene_windows(log)]
+    cut = [str(log.tokens[start + NUM_HISTORY_FRAMES - 1]) for start in scene_windows(log)]
+    return [cut[k] for k in selected_windows(cut, tokens, limit)]
 
 
 def build_unit(unit: LogUnit, settings: LogUnitSettings) -> list[Scene | BadScene]:
@@ -436,10 +448,10 @@ def build_unit(unit: LogUnit, settings: LogUnitSettings) -> list[Scene | BadScen
     log whose scenes are not the ones written before and reported bad then raises ``LogError``: it changed."""
     maps = process_maps(settings.maps_root, settings.map_version)
     if not unit.check:
-        return build_log(unit.path, maps, settings.split, settings.skip_bad)
-    if _window_tokens(unit.path) == list(unit.written):
+        return build_log(unit.path, maps, settings.split, settings.skip_bad, tokens=settings.tokens, limit=unit.limit)
+    if window_tokens(unit.path, settings.tokens, unit.limit) == list(unit.written):
         return []
-    items = build_log(unit.path, maps, settings.split, skip_bad=True)
+    items = build_log(unit.path, maps, settings.split, skip_bad=True, tokens=settings.tokens, limit=unit.limit)
     if [item.token for item in items if isinstance(item, Scene)] != list(unit.written):
         raise LogError(unit.path.stem, "log", "changed since the interrupted import (its scenes differ from the "
                        "written ones); use --overwrite instead of --resume")  # fmt: skip

@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -661,6 +661,15 @@ def scene_windows(
         if s + size <= log.num_frames and not (has_route and log.roadblock_ids(s + history - 1).size == 0)
     ]
 
+
+def selected_windows(
+    window_tokens: Sequence[str], tokens: Collection[str] | None = None, limit: int | None = None
+) -> list[int]:
+    """Positions of the windows ``filter_scenes`` keeps of one log's windows (``window_tokens``: their current
+    frames' tokens, in log order): with ``tokens`` those whose current frame is one of them, then the first
+    ``limit`` of these (what is left of ``max_scenes``, which counts kept windows)."""
+    kept = [k for k, token in enumerate(window_tokens) if tokens is None or token in tokens]
+    return kept if limit is None else kept[:limit]
 
 def _scene(log: LogFrames, start: int, history: int, future: int, vehicle: VehicleParameters) -> LogScene:
     current = start + history - 1

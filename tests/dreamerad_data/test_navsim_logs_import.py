@@ -10,6 +10,7 @@ go through the CLI.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import pickle
 import shutil
@@ -30,7 +31,7 @@ from dreamerad_data.importers.navsim_builder import MapIndexes, build_log
 from dreamerad_data.importers.navsim_logs import CAMERA_NAMES, LogError
 from dreamerad_data.prepare import prepare_all
 from dreamerad_data.scene_shards import read_scenes, scene_writer
-from dreamerad_data.schema import SCENE_SCHEMA
+from dreamerad_data.schema import SCENE_SCHEMA, scenes_to_table
 from dreamerad_data.shards import ShardError, read_manifest, sha256_file, write_manifest
 from eval.leaderboard.commands import run_evaluate
 from eval.leaderboard.evaluate import EvaluateOptions
@@ -562,3 +563,71 @@ def _with_whole_map(inputs: Any, index: Any, route: list[str]) -> Any:
     return dataclasses.replace(inputs, lanes=index.lanes, map=index.polygons,
                                route=Route(str_array(route), str_array([]), np.zeros((0, 3))))  # fmt: skip
 
+
+
+# ---------------------------------------------------------------- NavSim's scene filter: log names, tokens, max_scenes
+
+
+def _rows(scenes: Any) -> dict[str, dict[str, Any]]:
+    """Each scene's shard row (``scenes_to_table``), by token."""
+    return {row["token"]: row for row in scenes_to_table(list(scenes)).to_pylist()}
+
+
+def test_a_token_list_writes_exactly_its_scenes_equal_to_the_unfiltered_ones_linked_among_themselves(
+    built_dir, built, tmp_path
+):
+    order = [s.token for s in read_scenes(built_dir)]
+    chosen = [order[k] for k in (3, 4, 30, 31, 60)]  # two adjacent pairs: EC links kept only within the set
+    result = import_navsim_logs(LOGS, MAPS, tmp_path / "out", "test", progress=False, tokens=chosen[::-1])
+    assert result.scenes_written == 5 and result.tokens_not_found == 0 and not result.bad
+    mine = _rows(read_scenes(tmp_path / "out"))
+    assert list(mine) == chosen  # log order, not the list's
+    full = _rows(built[t] for t in chosen)
+    links = {t: mine[t].pop("previous_token") for t in chosen}
+    assert links == {t: p if p in chosen else None for t, p in ((t, full[t].pop("previous_token")) for t in chosen)}
+    assert links[chosen[1]] == chosen[0] and links[chosen[0]] is None  # chosen[0] had a link unfiltered
+    assert built[chosen[0]].identity.previous_token == order[2]
+    for token in chosen:
+        assert mine[token] == full[token], token
+    config = read_manifest(tmp_path / "out").config
+    assert config["scene_filter"] == {"tokens": {"count": 5, "sha256": hashlib.sha256(
+        "\n".join(sorted(chosen)).encode()).hexdigest()}}  # fmt: skip
+    with pytest.raises(ShardError, match=r"scene_filter\.tokens\.count: 5 there, 4 now"):
+        import_navsim_logs(LOGS, MAPS, tmp_path / "out", "test", progress=False, tokens=chosen[:4], resume=True)
+    with pytest.raises(ShardError, match="scene_filter: .* there, absent now"):
+        import_navsim_logs(LOGS, MAPS, tmp_path / "out", "test", progress=False, resume=True)
+
+
+def test_log_names_and_tokens_from_a_scene_filter_yaml_and_unmatched_ones_are_counted(built_dir, tmp_path, capsys):
+    order = [(s.identity.log_name, s.token) for s in read_scenes(built_dir)]
+    second = sorted(p.stem for p in LOGS.glob("*.pkl"))[1]
+    in_log = [t for log, t in order if log == second]
+    other = next(t for log, t in order if log != second)
+    names = tmp_path / "navtest.yaml"  # NavSim's layout: both lists in one file
+    names.write_text(f"max_scenes: null\nlog_names:\n  - '{second}'\n  - 'no_such_log'\ntokens:\n"
+                     f"  - '{in_log[2]}'\n  - '{in_log[5]}'\n  - '{other}'\n  - 'ffffffffffffffff'\n")  # fmt: skip
+    out = tmp_path / "out"
+    code, lines, stdout = _cli(capsys, "import", "navsim-logs", "--logs", str(LOGS), "--maps", str(MAPS), "--split",
+                               "test", "--out", str(out), "--log-names", str(names), "--tokens", str(names))  # fmt: skip
+    assert (code, lines) == (0, [])
+    assert stdout.strip().endswith("; 1 of 2 requested logs not found; 2 of 4 requested tokens not found")
+    assert [s.token for s in read_scenes(out)] == [in_log[2], in_log[5]]
+    text = tmp_path / "logs.txt"
+    text.write_text(f"# one log\n{second}\n\n")
+    code, lines, stdout = _cli(capsys, "import", "navsim-logs", "--logs", str(LOGS), "--maps", str(MAPS), "--split",
+                               "test", "--out", str(out), "--overwrite", "--log-names", str(text))  # fmt: skip
+    assert code == 0 and {s.identity.log_name for s in read_scenes(out)} == {second}
+    assert len(list(read_scenes(out))) == len(in_log)
+    names.write_text("tokens: null\n")
+    code, lines, _ = _cli(capsys, "import", "navsim-logs", "--logs", str(LOGS), "--maps", str(MAPS), "--split",
+                          "test", "--out", str(tmp_path / "none"), "--tokens", str(names))  # fmt: skip
+    assert code == 2 and len(lines) == 1 and "--tokens" in lines[0] and "no tokens: list" in lines[0]
+
+
+def test_max_scenes_counts_the_token_filtered_windows_log_after_log(built_dir, tmp_path):
+    order = [(s.identity.log_name, s.token) for s in read_scenes(built_dir)]
+    first = order[0][0]
+    chosen = [order[1][1], order[2][1]] + [t for log, t in order if log != first][:3]
+    result = import_navsim_logs(LOGS, MAPS, tmp_path / "out", "test", progress=False, tokens=chosen, max_scenes=3)
+    assert [s.token for s in read_scenes(tmp_path / "out")] == chosen[:3]
+    assert result.tokens_not_found == 2 and read_manifest(tmp_path / "out").config["scene_filter"]["max_scenes"] == 3
