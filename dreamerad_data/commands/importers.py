@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
@@ -381,24 +381,36 @@ def import_group() -> None:
     """Import NavSim metric caches, NavSim logs with nuPlan maps, or MCAP files as scene shards."""
 
 
+def _import_options(bad: str, work: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """The options every NavSim importer takes: shard size, --skip-bad (``bad``: what is reported), --overwrite,
+    --resume, --workers (``work``: what a worker does) and --backend."""
+    options = [
+        click.option("--shard-size", type=int, default=DEFAULT_SHARD_SIZE, show_default=True, help="Scenes per shard."),
+        click.option("--skip-bad", is_flag=True, help=f"Report bad {bad} and import the rest instead of stopping."),
+        click.option("--overwrite", is_flag=True, help="Replace an existing --out."),
+        click.option("--resume", is_flag=True, help="Continue an interrupted import into --out."),
+        click.option("--workers", type=click.IntRange(min=0), default=0, show_default=True,
+                     help=f"Processes {work}, one log each at a time (0: this process; with ray, 0: all its CPUs)."),
+        click.option("--backend", type=click.Choice(BACKENDS), default="local", show_default=True,
+                     help="local: a process pool of --workers; ray: the running Ray session, RAY_ADDRESS or a local "
+                          "one."),
+    ]
+
+    def apply(command: Callable[..., Any]) -> Callable[..., Any]:
+        for option in reversed(options):
+            command = option(command)
+        return command
+
+    return apply
+
+
 @import_group.command("navsim-cache")
 @click.option(
     "--cache", type=click.Path(path_type=Path), required=True, help="Metric cache folder (holds metadata/)."
 )
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Output scene shard directory.")
 @click.option("--split", type=click.Choice(SPLITS), default="test", show_default=True)
-@click.option(
-    "--shard-size", type=int, default=DEFAULT_SHARD_SIZE, show_default=True, help="Scenes per shard."
-)
-@click.option("--skip-bad", is_flag=True, help="Report bad entries and import the rest instead of stopping.")
-@click.option("--overwrite", is_flag=True, help="Replace an existing --out.")
-@click.option("--resume", is_flag=True, help="Continue an interrupted import into --out.")
-@click.option(
-    "--workers", type=click.IntRange(min=0), default=0, show_default=True,
-    help="Processes reading the caches, one log each at a time (0: this process; with ray, 0: all its CPUs).",
-)  # fmt: skip
-@click.option("--backend", type=click.Choice(BACKENDS), default="local", show_default=True,
-              help="local: a process pool of --workers; ray: the running Ray session, RAY_ADDRESS or a local one.")
+@_import_options("entries", "reading the caches")
 def navsim_cache_cli(
     cache: Path, out: Path, split: str, shard_size: int, skip_bad: bool, overwrite: bool, resume: bool,
     workers: int, backend: str,
@@ -421,18 +433,7 @@ def navsim_cache_cli(
               help="nuPlan map root (NUPLAN_MAPS_ROOT: nuplan-maps-v1.0.json and <location>/<version>/map.gpkg).")
 @click.option("--split", type=click.Choice(SPLITS), required=True, help="Split the scenes belong to.")
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Output scene shard directory.")
-@click.option(
-    "--shard-size", type=int, default=DEFAULT_SHARD_SIZE, show_default=True, help="Scenes per shard."
-)
-@click.option("--skip-bad", is_flag=True, help="Report bad logs and scenes and build the rest instead of stopping.")
-@click.option("--overwrite", is_flag=True, help="Replace an existing --out.")
-@click.option("--resume", is_flag=True, help="Continue an interrupted import into --out.")
-@click.option(
-    "--workers", type=click.IntRange(min=0), default=0, show_default=True,
-    help="Processes building scenes, one log each at a time (0: this process; with ray, 0: all its CPUs).",
-)  # fmt: skip
-@click.option("--backend", type=click.Choice(BACKENDS), default="local", show_default=True,
-              help="local: a process pool of --workers; ray: the running Ray session, RAY_ADDRESS or a local one.")
+@_import_options("logs and scenes", "building scenes")
 @click.option("--log-names", "log_names_file", type=click.Path(path_type=Path), default=None,
               help="Only these logs: a text file, one log name a line, or a NavSim scene-filter YAML (log_names:).")
 @click.option("--tokens", "tokens_file", type=click.Path(path_type=Path), default=None,
