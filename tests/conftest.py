@@ -45,6 +45,20 @@ def golden_dev_path() -> Path:
 
 
 @pytest.fixture(scope="session")
+def navsim_fixture_scenes(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Scene shards imported once from the hand-built metric caches of ``../shared/fixtures/navsim`` (skipped, a
+    failure in CI, when the shared material is absent)."""
+    from dreamerad_data.commands.importers import import_navsim_cache
+
+    cache = SHARED_DIR / "fixtures" / "navsim" / "metric_cache"
+    if not cache.is_dir():
+        pytest.skip(f"NavSim fixtures not found at ../shared/fixtures/navsim ({cache.name})")
+    out = tmp_path_factory.mktemp("navsim_fixture") / "scenes"
+    import_navsim_cache(cache, out, progress=False)
+    return out
+
+
+@pytest.fixture(scope="session")
 def navsim_logs_scenes(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Scene shards imported once from the metric caches NavSim's own caching wrote (skipped, a failure in CI, when
     the shared material is absent)."""

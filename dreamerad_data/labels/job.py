@@ -45,7 +45,7 @@ from dreamerad_data.shards import (
     prepare_output_directory,
     shard_name,
 )
-from dreamerad_data.storage import is_url, local_path
+from dreamerad_data.storage import is_url, local_path, url_fs
 from dreamerad_data.vocab import check_vocabulary, vocabulary_hash
 from eval.pdm.inputs import FloatArray, IntArray
 
@@ -93,11 +93,8 @@ class _RemoteOutput:
     writer per URL is the user's to keep (``docs/shards.md``)."""
 
     def __init__(self, url: str, manifest: Manifest, schema: pa.Schema) -> None:
-        import fsspec
-
         require_filesystem(url, f"--out {url}")  # s3:// without s3fs: one line naming the package, nothing written
-        self.fs, root = fsspec.core.url_to_fs(url)
-        self.root = root.rstrip("/")
+        self.fs, self.root = url_fs(url)
         self.url = url
         self.manifest = manifest
         self.schema = schema

@@ -14,7 +14,6 @@ import pytest
 from conftest import SHARED_DIR
 
 from dreamerad.cli import main
-from dreamerad_data.commands.importers import import_navsim_cache
 from dreamerad_data.commands.scenes import synth
 from dreamerad_data.labels import pipeline
 from dreamerad_data.labels.filter import FilterConfig, all_candidates_config, filter_vocabulary
@@ -137,12 +136,10 @@ def test_a_10hz_vocabulary_keeps_its_40_poses_for_labels_and_is_subsampled_elsew
 
 
 @pytest.fixture(scope="module")
-def fixture_scenes(tmp_path_factory) -> Path:
-    if not (FIXTURES / "metric_cache").is_dir() or not GOLDEN_10HZ.is_file():
-        pytest.skip("NavSim fixtures or the 10 Hz golden file not found under ../shared")
-    out = tmp_path_factory.mktemp("fixture_labels") / "scenes"
-    import_navsim_cache(FIXTURES / "metric_cache", out, progress=False)
-    return out
+def fixture_scenes(navsim_fixture_scenes) -> Path:
+    if not GOLDEN_10HZ.is_file():
+        pytest.skip("the 10 Hz golden file not found under ../shared")
+    return navsim_fixture_scenes
 
 
 def test_labels_of_a_10hz_vocabulary_are_navsims_40_pose_scores(fixture_scenes, tmp_path):

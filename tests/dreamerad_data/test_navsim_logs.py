@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import pytest
 from conftest import NAVSIM_LOGS_FIXTURES
+from pose_errors import max_pose_error
 
 from dreamerad_data.importers import navsim as nv
 from dreamerad_data.importers.navsim_logs import (
@@ -61,16 +62,6 @@ def cache_scenes(fixture_logs: list[LogFrames]) -> dict[str, Scene]:
     return {s.token: s for group in nv.log_groups(index.entries) for s in nv.import_log(group)}
 
 
-def _max_error(a: np.ndarray, b: np.ndarray, heading_column: int) -> float:
-    """Largest |a - b|, headings compared modulo 2 pi."""
-    if a.size == 0:
-        return 0.0
-    error = np.abs(a - b)
-    d = a[..., heading_column] - b[..., heading_column]
-    error[..., heading_column] = np.abs(np.arctan2(np.sin(d), np.cos(d)))
-    return float(error.max())
-
-
 def test_navtest_filter_cuts_27_scenes_per_40_frame_log_with_tokens_frames_3_to_29(fixture_logs):
     assert len(fixture_logs) == 3
     for log in fixture_logs:
@@ -109,9 +100,9 @@ def test_ego_states_equal_the_caches(log_scenes, cache_scenes):
             mine, theirs = getattr(scene, name), getattr(cached, name)
             assert np.array_equal(mine.time_us, theirs.time_us), (token, name)
             assert mine.states.shape == theirs.states.shape, (token, name)
-            worst[name] = max(worst[name], _max_error(mine.states, theirs.states, StateIndex.HEADING))
+            worst[name] = max(worst[name], max_pose_error(mine.states, theirs.states, StateIndex.HEADING))
         assert scene.past.states.shape[0] == 4 and scene.human_future.shape == (8, 3)
-        worst["human_future"] = max(worst["human_future"], _max_error(scene.human_future, cached.human_future, 2))
+        worst["human_future"] = max(worst["human_future"], max_pose_error(scene.human_future, cached.human_future, 2))
     assert max(worst.values()) <= TOLERANCE, dict(worst)
 
 
@@ -127,7 +118,7 @@ def test_tracks_equal_the_caches(log_scenes, cache_scenes, name):
         assert np.array_equal(mine.time_us, theirs.time_us), token
         assert np.array_equal(mine.valid, theirs.valid), token
         assert not mine.states[~mine.valid].any(), token
-        worst = max(worst, _max_error(mine.states[mine.valid], theirs.states[theirs.valid], AgentIndex.HEADING))
+        worst = max(worst, max_pose_error(mine.states[mine.valid], theirs.states[theirs.valid], AgentIndex.HEADING))
         mine.validate(name, token)
     assert worst <= TOLERANCE, worst
     if name == "agents":

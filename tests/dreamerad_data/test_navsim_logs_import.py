@@ -24,6 +24,7 @@ import pandas as pd
 import pytest
 import shapely
 from conftest import NAVSIM_LOGS_FIXTURES
+from pose_errors import max_pose_error
 
 from dreamerad.cli import main
 from dreamerad_data.commands.importers import import_navsim_logs
@@ -70,16 +71,6 @@ def cached(navsim_logs_scenes: Path) -> dict[str, Any]:
     return {s.token: s for s in read_scenes(navsim_logs_scenes)}
 
 
-def _max_error(a: np.ndarray, b: np.ndarray, heading_column: int) -> float:
-    """Largest |a - b|, headings compared modulo 2 pi."""
-    if a.size == 0:
-        return 0.0
-    error = np.abs(a - b)
-    d = a[..., heading_column] - b[..., heading_column]
-    error[..., heading_column] = np.abs(np.arctan2(np.sin(d), np.cos(d)))
-    return float(error.max())
-
-
 # ---------------------------------------------------------------- equal to NavSim, field by field
 
 
@@ -120,7 +111,7 @@ def test_reference_is_navsims_pdm_closed_trajectory(built, cached):
         assert np.array_equal(mine.time_us, theirs.time_us), token
         assert np.array_equal(mine.states[:, : StateIndex.HEADING], theirs.states[:, : StateIndex.HEADING]), token
         assert np.array_equal(mine.states[:, StateIndex.HEADING + 1 :], theirs.states[:, StateIndex.HEADING + 1 :])
-        worst = max(worst, _max_error(mine.states, theirs.states, StateIndex.HEADING))
+        worst = max(worst, max_pose_error(mine.states, theirs.states, StateIndex.HEADING))
         exact += np.array_equal(mine.states, theirs.states)
     assert worst <= TOLERANCE and exact >= 30, (worst, exact)
 

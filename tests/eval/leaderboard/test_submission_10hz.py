@@ -19,7 +19,6 @@ import pytest
 from conftest import SHARED_DIR
 from navsim_repickle import dumps
 
-from dreamerad_data.commands.importers import import_navsim_cache
 from dreamerad_data.importers import unpickle as up
 from dreamerad_data.importers.submission import load_submission_dict
 from dreamerad_data.scene_shards import read_scenes
@@ -67,12 +66,10 @@ def linear_at_10hz(poses_8: np.ndarray) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def fixture_scenes(tmp_path_factory) -> Path:
-    if not (FIXTURES / "metric_cache").is_dir() or not GOLDEN_10HZ.is_file():
-        pytest.skip("NavSim fixtures or the 10 Hz golden file not found under ../shared")
-    out = tmp_path_factory.mktemp("fixture10hz") / "scenes"
-    import_navsim_cache(FIXTURES / "metric_cache", out, progress=False)
-    return out
+def fixture_scenes(navsim_fixture_scenes) -> Path:
+    if not GOLDEN_10HZ.is_file():
+        pytest.skip("the 10 Hz golden file not found under ../shared")
+    return navsim_fixture_scenes
 
 
 def _human_agent() -> dict[str, np.ndarray]:
